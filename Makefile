@@ -1,0 +1,48 @@
+# WindSAR: one entry point for setup, services, tests, benchmarks and evaluation.
+# Every target installs what it needs first (`setup`), so each works on a fresh clone.
+SHELL := /bin/bash
+PY := .venv/bin/python
+STAMP := .venv/.installed-$(shell sha1sum pyproject.toml | cut -c1-12)
+# Zenoh endpoint the local services share (loopback only). Override: make up ZENOH_ENDPOINT=tcp/127.0.0.1:7500
+ZENOH_ENDPOINT ?= tcp/127.0.0.1:7447
+WIND_MODEL ?= surrogate
+TRAIN_ARGS ?=
+EVAL_ARGS ?= --episodes 200 --seed 90210 --wind surrogate --out results/eval
+
+.PHONY: setup system-deps up up-quick down test test-all bench eval clean-run help
+
+help:  ## list targets
+	@grep -E '^[a-z-]+:.*##' $(MAKEFILE_LIST) | sed 's/:.*##/\t/'
+
+setup: $(STAMP)  ## create .venv and install the pinned Python dependencies (and OpenFOAM when root)
+
+$(STAMP): pyproject.toml
+	bash scripts/setup.sh
+	@touch $@
+
+system-deps:  ## install the system packages (OpenFOAM) with apt-get; needs root
+	bash scripts/system_deps.sh
+
+up: setup  ## main job: start the wind server, wait for its health check, train the full curriculum (Ctrl-C stops both)
+	WIND_MODEL=$(WIND_MODEL) ZENOH_ENDPOINT=$(ZENOH_ENDPOINT) bash scripts/up.sh $(TRAIN_ARGS)
+
+up-quick: setup  ## the main job in its quick setting (shows learning within a few minutes)
+	WIND_MODEL=$(WIND_MODEL) ZENOH_ENDPOINT=$(ZENOH_ENDPOINT) bash scripts/up.sh --quick $(TRAIN_ARGS)
+
+down:  ## stop any service `make up` left running
+	bash scripts/down.sh
+
+test: setup  ## the test suite (unit + integration over real zenoh; slow tests excluded); a few minutes
+	$(PY) -m pytest -m "not slow" -q
+
+test-all: setup  ## every test, slow ones included
+	$(PY) -m pytest -q
+
+bench: setup  ## all benchmarks in their --quick form; results/*.json
+	for b in transfer sim_speed wind_speed wind_accuracy train_speed; do $(PY) -m benchmarks.$$b --quick || exit 1; done
+
+eval: setup  ## evaluate the shipped policy (checkpoints/policy.pt); plots and JSON in results/eval
+	$(PY) -m trainer.evaluate --checkpoint checkpoints/policy.pt $(EVAL_ARGS)
+
+clean-run:  ## remove pid files and logs of local services
+	rm -rf .run

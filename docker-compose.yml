@@ -1,0 +1,43 @@
+# WindSAR services across containers. Multicast scouting does not cross Docker networks, so every service connects
+# to the zenoh router explicitly (WINDSAR_ZENOH_CONNECT) and runs in client mode.
+# Checked with `docker-compose config` (Debian's docker-compose 1.29.2); no Docker engine runs on the dev machines.
+version: "3.8"
+
+services:
+  zenoh-router:
+    image: eclipse/zenoh:1.10.2
+    command: ["-l", "tcp/0.0.0.0:7447", "--no-multicast-scouting"]
+    ports:
+      - "7447:7447"
+    restart: unless-stopped
+
+  wind-server:
+    build: .
+    image: windsar:latest
+    command: ["python", "-m", "wind_server", "serve", "--model", "surrogate"]
+    environment:
+      WINDSAR_ZENOH_MODE: client
+      WINDSAR_ZENOH_CONNECT: tcp/zenoh-router:7447
+      WINDSAR_ZENOH_SHM: "false"
+    depends_on:
+      - zenoh-router
+    healthcheck:
+      test: ["CMD", "python", "-m", "wind_server", "health", "--timeout", "5"]
+      interval: 10s
+      timeout: 10s
+      retries: 6
+    restart: unless-stopped
+
+  trainer:
+    image: windsar:latest
+    command: ["python", "-m", "trainer.train"]
+    environment:
+      WINDSAR_ZENOH_MODE: client
+      WINDSAR_ZENOH_CONNECT: tcp/zenoh-router:7447
+      WINDSAR_ZENOH_SHM: "false"
+    depends_on:
+      wind-server:
+        condition: service_healthy
+    volumes:
+      - ./runs:/app/runs
+      - ./checkpoints:/app/checkpoints

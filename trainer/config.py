@@ -1,0 +1,193 @@
+"""Frozen, typed training configuration; turned into rsl-rl's dict only at the boundary (:meth:`TrainConfig.to_rsl`).
+
+``TrainConfig.to_json_dict()`` is written as JSON beside every checkpoint; ``TrainConfig.from_json_dict`` reads it
+back (the round trip is tested). Units: learning rates per optimiser step, time in iterations unless named ``_s``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+POLICY_CLASS = "trainer.model:PaperLSTMPolicy"
+
+
+@dataclass(frozen=True)
+class ModelConfig:
+    """Actor and critic network (see trainer/model.py). The critic uses the same architecture, own weights."""
+
+    hidden_dims: tuple[int, ...] = (256, 256)
+    conv_channels: int = 32
+    rnn_hidden_dim: int = 256
+    activation: str = "elu"
+    obs_normalization: bool = True
+    box_start: int = 0          # index of the first of the 72 box-vertex values in the 87-value observation
+    init_std: float = 0.6       # initial Gaussian std of the (normalised, [-1, 1]) velocity command
+
+
+@dataclass(frozen=True)
+class PPOConfig:
+    """rsl-rl PPO keys. ``schedule='fixed'``: the LR is set by the curriculum (constant, cosine-cyclic in phase 4),
+    because the adaptive KL rule sits at its 1e-5 floor with few envs (notes). The value clip is off: returns reach
+    ~100 (distance reward) and rsl-rl's clip is an absolute +-clip_param."""
+
+    num_learning_epochs: int = 4
+    num_mini_batches: int = 4
+    clip_param: float = 0.2
+    gamma: float = 0.99
+    lam: float = 0.95
+    value_loss_coef: float = 0.5
+    entropy_coef: float = 0.003
+    learning_rate: float = 5e-4
+    max_grad_norm: float = 1.0
+    use_clipped_value_loss: bool = False
+    schedule: str = "fixed"
+    desired_kl: float = 0.01
+
+
+@dataclass(frozen=True)
+class CurriculumConfig:
+    """Paper 4.3: four phases, advancing when the success rate over the last ``window_episodes`` finished episodes
+    reaches ``advance_success[k]`` (k = 0 for 1->2, 1 for 2->3, 2 for 3->4), after at least
+    ``min_iterations_per_phase`` iterations in the phase and ``window_episodes`` episodes seen in it.
+    Phase 4 LR: cosine cycles from ``lr_max`` to ``lr_min`` with period ``lr_cycle_iterations`` (warm restarts)."""
+
+    advance_success: tuple[float, float, float] = (0.85, 0.80, 0.75)
+    window_episodes: int = 200
+    min_iterations_per_phase: int = 10
+    start_phase: int = 1
+    lr_max: float = 5e-4
+    lr_min: float = 5e-5
+    lr_cycle_iterations: int = 50
+    speed_range_ms: tuple[float, float] = (1.3, 20.0)
+
+
+@dataclass(frozen=True)
+class WindConfig:
+    """Where wind comes from during training: a wind-server subprocess (``model``) through a transfer."""
+
+    model: str = "surrogate"            # surrogate | analytic | uniform (the server's --model)
+    transfer: str = "prefetch"          # prefetch | sequential
+    start_server: bool = True           # start `python -m wind_server serve` unless one already answers
+    server_start_timeout_s: float = 120.0
+    request_timeout_s: float = 30.0
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """Everything a training run needs; saved as ``<checkpoint>.json``."""
+
+    num_envs: int = 64
+    num_steps_per_env: int = 64
+    max_iterations: int = 3000
+    seed: int = 1
+    save_every: int = 10                 # iterations between checkpoints (atomic write)
+    run_dir: str = "runs/train"
+    model: ModelConfig = field(default_factory=ModelConfig)
+    ppo: PPOConfig = field(default_factory=PPOConfig)
+    curriculum: CurriculumConfig = field(default_factory=CurriculumConfig)
+    wind: WindConfig = field(default_factory=WindConfig)
+    sim_overrides: dict[str, Any] = field(default_factory=dict)   # extra SimConfig fields (e.g. max_episode_s)
+    torch_threads: int = 1
+
+    def __post_init__(self) -> None:
+        if self.num_envs % self.ppo.num_mini_batches != 0:
+            raise ValueError(
+                f"num_envs={self.num_envs} is not a multiple of ppo.num_mini_batches={self.ppo.num_mini_batches}; "
+                "rsl-rl's recurrent mini-batches would silently drop envs. Change one of them.")
+        if self.wind.transfer not in ("prefetch", "sequential"):
+            raise ValueError(f"wind.transfer must be prefetch or sequential, got {self.wind.transfer!r}")
+        if self.wind.model not in ("surrogate", "analytic", "uniform"):
+            raise ValueError(f"wind.model must be surrogate, analytic or uniform, got {self.wind.model!r}")
+        if not 1 <= self.curriculum.start_phase <= 4:
+            raise ValueError(f"curriculum.start_phase must be 1..4, got {self.curriculum.start_phase}")
+
+    # ---- rsl-rl boundary -------------------------------------------------------------------------------------
+    def to_rsl(self) -> dict[str, Any]:
+        """The ``train_cfg`` dict for ``OnPolicyRunner`` (fresh each call: the runner mutates it)."""
+        m = self.model
+        common = {
+            "class_name": POLICY_CLASS,
+            "hidden_dims": list(m.hidden_dims),
+            "activation": m.activation,
+            "obs_normalization": m.obs_normalization,
+            "rnn_type": "lstm",
+            "rnn_hidden_dim": m.rnn_hidden_dim,
+            "rnn_num_layers": 1,
+            "box_start": m.box_start,
+            "conv_channels": m.conv_channels,
+        }
+        actor = dict(common, distribution_cfg={"class_name": "GaussianDistribution", "init_std": m.init_std,
+                                               "std_type": "scalar", "std_range": [0.05, 2.0]})
+        return {
+            "num_steps_per_env": self.num_steps_per_env,
+            "save_interval": 10**9,        # rsl-rl's own model_{it}.pt files are not used; we save atomically
+            "obs_groups": {"actor": ["policy"], "critic": ["policy"]},
+            "algorithm": dict(class_name="PPO", **dataclasses.asdict(self.ppo)),
+            "actor": actor,
+            "critic": dict(common),
+            "check_for_nan": True,
+            "logger": "tensorboard",
+            "run_name": Path(self.run_dir).name,
+        }
+
+    # ---- JSON ------------------------------------------------------------------------------------------------
+    def to_json_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+    @staticmethod
+    def from_json_dict(d: dict[str, Any]) -> "TrainConfig":
+        def build(cls: type, data: dict[str, Any]) -> Any:
+            kwargs = {}
+            names = {f.name: f for f in dataclasses.fields(cls)}
+            for k, v in data.items():
+                if k not in names:
+                    raise ValueError(f"unknown key {k!r} for {cls.__name__} in the config JSON; remove it")
+                sub = _NESTED.get((cls.__name__, k))
+                if sub is not None:
+                    kwargs[k] = build(sub, v)
+                elif isinstance(v, list):
+                    kwargs[k] = tuple(v)
+                else:
+                    kwargs[k] = v
+            return cls(**kwargs)
+        return build(TrainConfig, d)
+
+    def replace(self, **changes: Any) -> "TrainConfig":
+        return dataclasses.replace(self, **changes)
+
+
+_NESTED: dict[tuple[str, str], type] = {
+    ("TrainConfig", "model"): ModelConfig,
+    ("TrainConfig", "ppo"): PPOConfig,
+    ("TrainConfig", "curriculum"): CurriculumConfig,
+    ("TrainConfig", "wind"): WindConfig,
+}
+
+
+def quick_config(run_dir: str = "runs/quick") -> TrainConfig:
+    """The documented ``--quick`` setting: 16 envs x 32 steps, a smaller net, phase 1 then 2, ~3-5 min on 2 cores."""
+    return TrainConfig(
+        num_envs=16, num_steps_per_env=32, max_iterations=60, save_every=5, run_dir=run_dir,
+        model=ModelConfig(hidden_dims=(128, 128), conv_channels=16, rnn_hidden_dim=128),
+        ppo=PPOConfig(num_mini_batches=2, num_learning_epochs=3, learning_rate=1e-3),
+        curriculum=CurriculumConfig(window_episodes=30, min_iterations_per_phase=5, lr_max=1e-3, lr_min=1e-4,
+                                    lr_cycle_iterations=20),
+        wind=WindConfig(model="analytic"),
+    )
+
+
+def save_json_atomic(path: str | os.PathLike, data: dict[str, Any]) -> None:
+    """Write JSON through a temporary file and ``os.replace`` (never a half-written file)."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + ".tmp")
+    with open(tmp, "w", encoding="utf-8") as f:
+        json.dump(data, f, indent=2, sort_keys=True)
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(tmp, path)

@@ -1,0 +1,211 @@
+"""The paper's decision network (Wu et al., Fig. 4) as an rsl-rl 5.5.1 custom model class.
+
+Data flow of :class:`PaperLSTMPolicy` (batch dims ``[B]`` in rollout, ``[T, n_traj]`` in the recurrent update)::
+
+    obs (87) --normaliser--> split
+        box vertices (72 = 3 boxes x 8 vertices x 3 coords, drone body frame, m)
+            -> conv1: Conv1d(3 -> C, kernel 8, stride 8) over the 24 vertices: one receptive field per box, the
+               same weights for every box (a learned box embedding from its 8 vertices)
+            -> conv2: Conv1d(C -> C, kernel 3, padding 1) over the 3 boxes (nearest first): mixes neighbouring
+               obstacles, e.g. to see a gap between two buildings
+            -> flatten (3 C)
+        other inputs (15: target offset, velocity, position, wind drift, last strong-wind zone; 5 x 3 values)
+    concat -> Linear 256 -> ELU -> Linear 256 -> ELU -> LSTM(256, 1 layer) -> Linear(3) = action mean
+    Gaussian (state-independent learnable std) over the 3 velocity commands (x, y, z).
+
+rsl-rl's ``RNNModel`` puts the LSTM before its MLP; here ``get_latent`` is overridden so that the paper's order
+(conv -> 2 x 256 -> LSTM -> output) holds, and ``self.mlp`` is replaced by the single linear output layer.
+
+Critic: the same class with ``output_dim = 1`` and no distribution, with its own weights (nothing shared with
+the actor). Why: the drone observes only the three nearest boxes and its own drift, so the state is partially
+observable (the wind field is never observed directly, it has to be inferred from drift over time); a value
+function without memory would have to predict returns from one frame, which is exactly what the LSTM avoids.
+Separate weights keep the value loss from pulling the actor's features (rsl-rl clips their gradients separately).
+
+Export: ``as_jit()`` / ``as_onnx()`` return modules holding copies of every layer (the inherited ones would drop
+the convolutional encoder and the trunk). TorchScript keeps an internal (h, c) state of batch 1 with ``reset()``;
+ONNX takes ``obs [1, 87], h_in [1, 1, H], c_in [1, 1, H]`` and returns ``actions, h_out, c_out``.
+"""
+
+from __future__ import annotations
+
+import copy
+
+import torch
+import torch.nn as nn
+from rsl_rl.models.mlp_model import MLPModel
+from rsl_rl.models.rnn_model import RNNModel
+from rsl_rl.modules import RNN, HiddenState
+from tensordict import TensorDict
+
+N_BOXES = 3
+N_VERTICES = 8
+BOX_DIM = N_BOXES * N_VERTICES * 3  # 72
+OBS_DIM = 87
+
+
+def _activation(name: str) -> nn.Module:
+    table = {"elu": nn.ELU, "relu": nn.ReLU, "tanh": nn.Tanh, "silu": nn.SiLU}
+    if name not in table:
+        raise ValueError(f"activation {name!r} is not supported; use one of {sorted(table)}")
+    return table[name]()
+
+
+class BoxTrunk(nn.Module):
+    """Conv encoder over the box vertices + the 2 x 256 hidden layers (everything before the LSTM).
+
+    Input ``x``: ``[..., obs_dim]`` (already normalised); the box block is ``x[..., box_start:box_start + 72]``
+    laid out ``[box, vertex, xyz]``; everything else is passed through. Output ``[..., hidden_dims[-1]]``.
+    """
+
+    def __init__(self, obs_dim: int, box_start: int, conv_channels: int, hidden_dims: tuple[int, ...],
+                 activation: str) -> None:
+        super().__init__()
+        if box_start < 0 or box_start + BOX_DIM > obs_dim:
+            raise ValueError(f"box block [{box_start}, {box_start + BOX_DIM}) does not fit in obs_dim={obs_dim}")
+        if len(hidden_dims) < 1:
+            raise ValueError("hidden_dims needs at least one layer (the paper uses (256, 256))")
+        self.obs_dim = obs_dim
+        self.box_start = box_start
+        self.conv_channels = conv_channels
+        self.conv1 = nn.Conv1d(3, conv_channels, kernel_size=N_VERTICES, stride=N_VERTICES)
+        self.conv2 = nn.Conv1d(conv_channels, conv_channels, kernel_size=3, padding=1)
+        self.act_conv1 = _activation(activation)
+        self.act_conv2 = _activation(activation)
+        layers: list[nn.Module] = []
+        in_dim = obs_dim - BOX_DIM + N_BOXES * conv_channels
+        for h in hidden_dims:
+            layers += [nn.Linear(in_dim, h), _activation(activation)]
+            in_dim = h
+        self.hidden = nn.Sequential(*layers)
+        self.out_dim = in_dim
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        lead = x.shape[:-1]
+        flat = x.reshape(-1, self.obs_dim)
+        s, e = self.box_start, self.box_start + BOX_DIM
+        boxes = flat[:, s:e].reshape(-1, N_BOXES * N_VERTICES, 3).transpose(1, 2)  # [B, 3 coords, 24 vertices]
+        z = self.act_conv1(self.conv1(boxes))  # [B, C, 3 boxes]
+        z = self.act_conv2(self.conv2(z))  # [B, C, 3 boxes]
+        rest = torch.cat([flat[:, :s], flat[:, e:]], dim=-1)
+        h = self.hidden(torch.cat([z.flatten(1), rest], dim=-1))
+        return h.reshape(lead + (self.out_dim,))
+
+
+class PaperLSTMPolicy(RNNModel):
+    """Fig. 4 network: conv over box vertices -> 2 x 256 -> LSTM -> linear output (see module docstring).
+
+    Extra constructor keys (next to ``class_name`` in the rsl-rl cfg): ``box_start`` (index of the first box
+    value in the concatenated obs, default 0), ``conv_channels`` (default 32), ``hidden_dims`` (default
+    (256, 256)), ``rnn_hidden_dim`` (256). ``rnn_type`` must be "lstm".
+    """
+
+    def __init__(
+        self,
+        obs: TensorDict,
+        obs_groups: dict[str, list[str]],
+        obs_set: str,
+        output_dim: int,
+        hidden_dims: tuple[int, ...] | list[int] = (256, 256),
+        activation: str = "elu",
+        obs_normalization: bool = True,
+        distribution_cfg: dict | None = None,
+        rnn_type: str = "lstm",
+        rnn_hidden_dim: int = 256,
+        rnn_num_layers: int = 1,
+        box_start: int = 0,
+        conv_channels: int = 32,
+    ) -> None:
+        if rnn_type != "lstm":
+            raise ValueError(f"PaperLSTMPolicy needs rnn_type='lstm' (got {rnn_type!r}); the paper uses one LSTM")
+        super().__init__(obs, obs_groups, obs_set, output_dim, hidden_dims, activation, obs_normalization,
+                         distribution_cfg, rnn_type, rnn_hidden_dim, rnn_num_layers)
+        self.trunk = BoxTrunk(self.obs_dim, box_start, conv_channels, tuple(hidden_dims), activation)
+        self.rnn = RNN(self.trunk.out_dim, rnn_hidden_dim, rnn_num_layers, "lstm")
+        out_dim = self.distribution.input_dim if self.distribution is not None else output_dim
+        self.mlp = nn.Sequential(nn.Linear(rnn_hidden_dim, out_dim))
+        if self.distribution is not None:
+            # small initial action mean (PPO practice); the Gaussian std is a separate parameter
+            nn.init.orthogonal_(self.mlp[0].weight, gain=0.01)
+            nn.init.zeros_(self.mlp[0].bias)
+
+    def get_latent(self, obs: TensorDict, masks: torch.Tensor | None = None,
+                   hidden_state: HiddenState = None) -> torch.Tensor:
+        """Concat + normalise the groups, run the trunk, then the LSTM (rollout ``[B]`` or update ``[T, n]``)."""
+        x = MLPModel.get_latent(self, obs)
+        x = self.trunk(x)
+        return self.rnn(x, masks, hidden_state).squeeze(0)
+
+    def as_jit(self) -> nn.Module:
+        return _JitPaperLSTM(self)
+
+    def as_onnx(self, verbose: bool = False) -> nn.Module:
+        return _OnnxPaperLSTM(self, verbose)
+
+
+class _JitPaperLSTM(nn.Module):
+    """TorchScript-friendly copy: one step, internal (h, c) of batch 1, ``reset()``."""
+
+    def __init__(self, model: PaperLSTMPolicy) -> None:
+        super().__init__()
+        self.obs_normalizer = copy.deepcopy(model.obs_normalizer)
+        self.trunk = copy.deepcopy(model.trunk)
+        self.rnn = copy.deepcopy(model.rnn.rnn)
+        self.head = copy.deepcopy(model.mlp)
+        if model.distribution is not None:
+            self.deterministic_output = model.distribution.as_deterministic_output_module()
+        else:
+            self.deterministic_output = nn.Identity()
+        self.register_buffer("hidden_state", torch.zeros(self.rnn.num_layers, 1, self.rnn.hidden_size))
+        self.register_buffer("cell_state", torch.zeros(self.rnn.num_layers, 1, self.rnn.hidden_size))
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        x = self.trunk(self.obs_normalizer(x))
+        x, (h, c) = self.rnn(x.unsqueeze(0), (self.hidden_state, self.cell_state))
+        self.hidden_state[:] = h
+        self.cell_state[:] = c
+        return self.deterministic_output(self.head(x.squeeze(0)))
+
+    @torch.jit.export
+    def reset(self) -> None:
+        self.hidden_state[:] = 0.0
+        self.cell_state[:] = 0.0
+
+
+class _OnnxPaperLSTM(nn.Module):
+    """ONNX wrapper: explicit state in and out, batch 1 (what ``OnPolicyRunner.export_policy_to_onnx`` expects)."""
+
+    is_recurrent: bool = True
+
+    def __init__(self, model: PaperLSTMPolicy, verbose: bool) -> None:
+        super().__init__()
+        self.verbose = verbose
+        self.obs_normalizer = copy.deepcopy(model.obs_normalizer)
+        self.trunk = copy.deepcopy(model.trunk)
+        self.rnn = copy.deepcopy(model.rnn.rnn)
+        self.head = copy.deepcopy(model.mlp)
+        if model.distribution is not None:
+            self.deterministic_output = model.distribution.as_deterministic_output_module()
+        else:
+            self.deterministic_output = nn.Identity()
+        self.input_size = model.obs_dim
+        self.hidden_size = self.rnn.hidden_size
+        self.num_layers = self.rnn.num_layers
+
+    def forward(self, obs: torch.Tensor, h_in: torch.Tensor, c_in: torch.Tensor
+                ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        x = self.trunk(self.obs_normalizer(obs))
+        x, (h, c) = self.rnn(x.unsqueeze(0), (h_in, c_in))
+        return self.deterministic_output(self.head(x.squeeze(0))), h, c
+
+    def get_dummy_inputs(self) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        h = torch.zeros(self.num_layers, 1, self.hidden_size)
+        return torch.zeros(1, self.input_size), h, h.clone()
+
+    @property
+    def input_names(self) -> list[str]:
+        return ["obs", "h_in", "c_in"]
+
+    @property
+    def output_names(self) -> list[str]:
+        return ["actions", "h_out", "c_out"]

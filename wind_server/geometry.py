@@ -1,0 +1,152 @@
+"""Geometry inputs of the wind surrogate on the N x N district grid (the paper's Sec. 3.3, adapted to a district).
+
+Grid: arrays ``[iy, ix]``, N x N cells of side ``dx = L / N``, cell centres at ``((ix + 0.5) dx, (iy + 0.5) dx)``,
+district frame (metres, origin at the SW corner, x east, y north). The solid mask is
+``protocol.layout.rasterize_solid`` (cell centre inside a rectangle, inclusive) with closed courtyards filled
+(air cells not 4-connected to the district edge become solid), exactly as the CFD generator meshes a case.
+
+Channels (see :func:`input_channels`):
+
+* region labels (one-hot, 5 channels): 0 building, 1 air, 2 no-slip wall, 3 inlet, 4 outlet.
+  - 2 "no-slip wall" = AIR cells that share a face (4-neighbourhood) with a solid cell, i.e. the fluid cells whose
+    faces lie on the ``buildings`` wall patch of the CFD mesh. Building cells stay 0.
+  - 3/4 = air cells in the outermost ring of the district on a side whose outward normal n satisfies
+    d.n < -0.02 (inlet) or d.n > 0.02 (outlet), d the unit vector the wind blows towards; other sides (slip) keep
+    their interior label. Precedence: building > inlet/outlet > wall > air (a corner cell on two inlet/outlet
+    sides takes the inlet label, since the inlet value fixes it).
+* SDF1 (Eq. 1): signed distance to the nearest building boundary, metres / L, negative inside solid. Computed
+  exactly from the rectangles (distance to a union of disjoint rectangles = min over rectangles); the sign comes
+  from the final solid mask, so filled courtyards are negative too.
+* SDF2 (Eq. 2, generalised): the paper's single obstacle gives L(x) = planar distance from x to the obstacle's
+  centre, negated inside. With many buildings we take the centre of the building NEAREST to x (the one whose
+  boundary attains SDF1), i.e. SDF2(x) = +-|x - c_b*(x)| / L, b*(x) = argmin_b d(x, building b), negative in solid.
+  For a single building this is exactly Eq. 2.
+* direction: two constant channels cos(theta), sin(theta) (exact for any angle, rotate like a vector under the
+  square's symmetries), plus the streamwise coordinate ((x - centre) . d) / L, which tells the network how far a
+  cell is from the inlet.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from protocol.layout import Layout, WindCondition, cell_centres_m, rasterize_solid
+
+N_LABELS = 5
+LABEL_BUILDING, LABEL_AIR, LABEL_WALL, LABEL_INLET, LABEL_OUTLET = 0, 1, 2, 3, 4
+SIDE_TOL = 0.02
+"""|d.n| threshold of the CFD set-up: inlet where d.n < -0.02, outlet where d.n > 0.02, slip otherwise."""
+CHANNELS = ("lab_building", "lab_air", "lab_wall", "lab_inlet", "lab_outlet", "sdf1", "sdf2", "cos", "sin", "stream")
+N_CHANNELS = len(CHANNELS)
+SIDE_NORMALS = {"west": (-1.0, 0.0), "east": (1.0, 0.0), "south": (0.0, -1.0), "north": (0.0, 1.0)}
+
+
+def fill_courtyards(solid: np.ndarray) -> np.ndarray:
+    """Return a copy of ``solid`` (uint8 [iy, ix]) with air regions not 4-connected to the district edge set to 1."""
+    air = solid == 0
+    reach = np.zeros_like(air)
+    reach[0, :], reach[-1, :], reach[:, 0], reach[:, -1] = air[0, :], air[-1, :], air[:, 0], air[:, -1]
+    while True:
+        grown = reach.copy()
+        grown[1:, :] |= reach[:-1, :]
+        grown[:-1, :] |= reach[1:, :]
+        grown[:, 1:] |= reach[:, :-1]
+        grown[:, :-1] |= reach[:, 1:]
+        grown &= air
+        if np.array_equal(grown, reach):
+            break
+        reach = grown
+    return np.where(reach, 0, 1).astype(np.uint8)
+
+
+def solid_mask(layout: Layout, n: int = 128) -> np.ndarray:
+    """(n, n) uint8 [iy, ix]: the CFD's solid cells (rasterised rectangles, closed courtyards filled)."""
+    return fill_courtyards(rasterize_solid(layout, n))
+
+
+def side_types(wind: WindCondition) -> dict[str, str]:
+    """'inlet' | 'outlet' | 'slip' per district side, from the wind direction (the CFD's rule)."""
+    d = wind.unit_vector()
+    out = {}
+    for side, nrm in SIDE_NORMALS.items():
+        dn = float(d[0] * nrm[0] + d[1] * nrm[1])
+        out[side] = "inlet" if dn < -SIDE_TOL else "outlet" if dn > SIDE_TOL else "slip"
+    return out
+
+
+def region_labels(solid: np.ndarray, wind: WindCondition) -> np.ndarray:
+    """(n, n) uint8 region labels [iy, ix] (module docstring: 0 building, 1 air, 2 wall, 3 inlet, 4 outlet)."""
+    s = solid.astype(bool)
+    lab = np.full(s.shape, LABEL_AIR, dtype=np.uint8)
+    near = np.zeros_like(s)
+    near[1:, :] |= s[:-1, :]
+    near[:-1, :] |= s[1:, :]
+    near[:, 1:] |= s[:, :-1]
+    near[:, :-1] |= s[:, 1:]
+    lab[near] = LABEL_WALL
+    edge = np.zeros(s.shape, dtype=np.uint8)
+    sides = side_types(wind)
+    rows = {"west": (slice(None), 0), "east": (slice(None), -1), "south": (0, slice(None)), "north": (-1, slice(None))}
+    for kind, val in (("outlet", LABEL_OUTLET), ("inlet", LABEL_INLET)):  # inlet written last: wins at corners
+        for side, t in sides.items():
+            if t == kind:
+                edge[rows[side]] = val
+    lab = np.where(edge > 0, edge, lab)
+    lab[s] = LABEL_BUILDING
+    return lab
+
+
+def building_distances(layout: Layout, n: int = 128) -> tuple[np.ndarray, np.ndarray]:
+    """Unsigned distance (metres) from every cell centre to the nearest building boundary, and that building's
+    index: ((n, n) float64, (n, n) int64). With no buildings the distance is +inf and the index -1."""
+    c = cell_centres_m(n, layout.district_size_m)
+    b = layout.buildings_m
+    if b.shape[0] == 0:
+        return np.full((n, n), np.inf), np.full((n, n), -1, dtype=np.int64)
+    # per-axis signed gaps: positive outside the slab, negative inside (distance to the nearer face)
+    gx = np.maximum(b[:, 0:1] - c[None, :], c[None, :] - b[:, 2:3])  # (nb, n) over ix
+    gy = np.maximum(b[:, 1:2] - c[None, :], c[None, :] - b[:, 3:4])  # (nb, n) over iy
+    gxx, gyy = gx[:, None, :], gy[:, :, None]  # (nb, n_iy, n_ix)
+    outside = np.hypot(np.maximum(gxx, 0.0), np.maximum(gyy, 0.0))
+    inside = -np.maximum(gxx, gyy)  # > 0 inside: distance to the nearest face
+    dist = np.where((gxx <= 0) & (gyy <= 0), inside, outside)
+    idx = np.argmin(dist, axis=0)
+    return np.take_along_axis(dist, idx[None], axis=0)[0], idx
+
+
+def sdf_channels(layout: Layout, solid: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(SDF1, SDF2) in metres, (n, n) float64 [iy, ix]; negative in solid (module docstring)."""
+    n = solid.shape[0]
+    dist, idx = building_distances(layout, n)
+    sign = np.where(solid.astype(bool), -1.0, 1.0)
+    if layout.n_buildings == 0:
+        big = np.full((n, n), np.sqrt(2.0) * layout.district_size_m)
+        return big, big
+    c = cell_centres_m(n, layout.district_size_m)
+    b = layout.buildings_m
+    cx, cy = 0.5 * (b[:, 0] + b[:, 2]), 0.5 * (b[:, 1] + b[:, 3])
+    l2 = np.hypot(c[None, :] - cx[idx], c[:, None] - cy[idx])
+    return sign * dist, sign * l2
+
+
+def input_channels(layout: Layout, wind: WindCondition, n: int = 128,
+                   solid: np.ndarray | None = None) -> np.ndarray:
+    """(N_CHANNELS, n, n) float32 network input (order: ``CHANNELS``). Distances are divided by L.
+
+    ``solid`` may be passed (e.g. the mask stored with a CFD case); by default :func:`solid_mask`.
+    """
+    if solid is None:
+        solid = solid_mask(layout, n)
+    L = layout.district_size_m
+    lab = region_labels(solid, wind)
+    sdf1, sdf2 = sdf_channels(layout, solid)
+    d = wind.unit_vector()
+    c = cell_centres_m(n, L) - 0.5 * L
+    stream = (c[None, :] * d[0] + c[:, None] * d[1]) / L
+    out = np.empty((N_CHANNELS, n, n), dtype=np.float32)
+    for k in range(N_LABELS):
+        out[k] = lab == k
+    out[5], out[6] = sdf1 / L, sdf2 / L
+    out[7], out[8] = d[0], d[1]
+    out[9] = stream
+    return out
