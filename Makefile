@@ -7,9 +7,9 @@ STAMP := .venv/.installed-$(shell sha1sum pyproject.toml | cut -c1-12)
 ZENOH_ENDPOINT ?= tcp/127.0.0.1:7447
 WIND_MODEL ?= surrogate
 TRAIN_ARGS ?=
-EVAL_ARGS ?= --episodes 200 --seed 90210 --wind surrogate --out results/eval
+EVAL_ARGS ?= --episodes 200 --seed 7 --wind surrogate --out results/eval
 
-.PHONY: setup system-deps up up-quick down test test-all bench eval clean-run help
+.PHONY: setup system-deps up up-quick down test test-all bench bench-quick eval clean-run help
 
 help:  ## list targets
 	@grep -E '^[a-z-]+:.*##' $(MAKEFILE_LIST) | sed 's/:.*##/\t/'
@@ -26,8 +26,8 @@ system-deps:  ## install the system packages (OpenFOAM) with apt-get; needs root
 up: setup  ## main job: start the wind server, wait for its health check, train the full curriculum (Ctrl-C stops both)
 	WIND_MODEL=$(WIND_MODEL) ZENOH_ENDPOINT=$(ZENOH_ENDPOINT) bash scripts/up.sh $(TRAIN_ARGS)
 
-up-quick: setup  ## the main job in its quick setting (shows learning within a few minutes)
-	WIND_MODEL=$(WIND_MODEL) ZENOH_ENDPOINT=$(ZENOH_ENDPOINT) bash scripts/up.sh --quick $(TRAIN_ARGS)
+up-quick: setup  ## the main job in its quick setting (shows learning within a few minutes; analytic wind)
+	WIND_MODEL=analytic ZENOH_ENDPOINT=$(ZENOH_ENDPOINT) bash scripts/up.sh --quick $(TRAIN_ARGS)
 
 down:  ## stop any service `make up` left running
 	bash scripts/down.sh
@@ -38,11 +38,17 @@ test: setup  ## the test suite (unit + integration over real zenoh; slow tests e
 test-all: setup  ## every test, slow ones included
 	$(PY) -m pytest -q
 
-bench: setup  ## all benchmarks in their --quick form; results/*.json
-	for b in transfer sim_speed wind_speed wind_accuracy train_speed; do $(PY) -m benchmarks.$$b --quick || exit 1; done
+BENCHES := transfer sim_speed wind_speed wind_accuracy train_speed fuzz_server
+
+bench: setup  ## every benchmark in full (tens of minutes); results/NAME.json
+	for b in $(BENCHES); do $(PY) -m benchmarks.$$b || exit 1; done
+
+bench-quick: setup  ## every benchmark in its --quick form (< 1 min each); results/quick/NAME.json
+	for b in $(BENCHES); do $(PY) -m benchmarks.$$b --quick --out results/quick/$$b.json || exit 1; done
 
 eval: setup  ## evaluate the shipped policy (checkpoints/policy.pt); plots and JSON in results/eval
 	$(PY) -m trainer.evaluate --checkpoint checkpoints/policy.pt $(EVAL_ARGS)
+	$(PY) -m trainer.plots --logdir checkpoints/policy_train_log.jsonl --out results/eval/learning_curve.png
 
 clean-run:  ## remove pid files and logs of local services
 	rm -rf .run

@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # The main job: the wind server as its own process, then the trainer in the foreground.
-# Ctrl-C (or SIGTERM) stops the trainer (which saves a checkpoint) and then the wind server.
-# Extra arguments go to the trainer (e.g. --quick, --resume).
+# Ctrl-C (or SIGTERM) stops the trainer (which saves a checkpoint and exits) and then the wind server.
+# Extra arguments go to `python -m trainer.main` (e.g. --quick, --resume, --resume-from checkpoints/policy.pt).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 PY=.venv/bin/python
@@ -16,9 +16,6 @@ if [ "$MODEL" = surrogate ] && [ ! -f checkpoints/wind_surrogate.pt ]; then
   echo "up: checkpoints/wind_surrogate.pt is missing; using the analytic wind model instead" >&2
   MODEL=analytic
 fi
-echo "up: starting the wind server (model=$MODEL, listening on $ENDPOINT); log: logs/wind_server.log"
-$PY -m wind_server serve --model "$MODEL" --mode peer --listen "$ENDPOINT" > logs/wind_server.log 2>&1 &
-echo $! > .run/wind_server.pid
 stop() {
   if [ -f .run/wind_server.pid ]; then
     pid=$(cat .run/wind_server.pid)
@@ -31,6 +28,9 @@ stop() {
 }
 trap stop EXIT
 trap 'exit 130' INT TERM
-$PY -m wind_server health --connect "$ENDPOINT" --timeout 60
-echo "up: wind server healthy; starting the trainer"
-$PY -m trainer.train --wind-connect "$ENDPOINT" "$@"
+echo "up: starting the wind server (model=$MODEL, listening on $ENDPOINT); log: logs/wind_server.log"
+$PY -m wind_server serve --model "$MODEL" --zenoh-mode peer --zenoh-listen "$ENDPOINT" > logs/wind_server.log 2>&1 &
+echo $! > .run/wind_server.pid
+$PY -m wind_server health --zenoh-connect "$ENDPOINT" --timeout 120
+echo "up: wind server healthy; starting the trainer (progress below; TensorBoard: .venv/bin/tensorboard --logdir runs)"
+$PY -m trainer.main --wind-model "$MODEL" --wind-endpoint "$ENDPOINT" --no-start-server "$@"

@@ -22,7 +22,7 @@ class ModelConfig:
 
     hidden_dims: tuple[int, ...] = (256, 256)
     conv_channels: int = 32
-    rnn_hidden_dim: int = 256
+    rnn_hidden_dim: int = 128    # LSTM width: the paper gives none; 128 makes the PPO update ~2.5x cheaper on CPU
     activation: str = "elu"
     obs_normalization: bool = True
     box_start: int = 0          # index of the first of the 72 box-vertex values in the 87-value observation
@@ -54,9 +54,11 @@ class CurriculumConfig:
     """Paper 4.3: four phases, advancing when the success rate over the last ``window_episodes`` finished episodes
     reaches ``advance_success[k]`` (k = 0 for 1->2, 1 for 2->3, 2 for 3->4), after at least
     ``min_iterations_per_phase`` iterations in the phase and ``window_episodes`` episodes seen in it.
-    Phase 4 LR: cosine cycles from ``lr_max`` to ``lr_min`` with period ``lr_cycle_iterations`` (warm restarts)."""
+    Phase 4 LR: cosine cycles from ``lr_max`` to ``lr_min`` with period ``lr_cycle_iterations`` (warm restarts).
+    Thresholds: phase 3 (headwinds up to 20 m/s against a 13.4 m/s drone) has episodes no policy can finish,
+    hence the lower 3->4 threshold; 0.75 / 0.65 keep the curriculum moving within a CPU-hours budget."""
 
-    advance_success: tuple[float, float, float] = (0.85, 0.80, 0.75)
+    advance_success: tuple[float, float, float] = (0.75, 0.65, 0.50)
     window_episodes: int = 200
     min_iterations_per_phase: int = 10
     start_phase: int = 1
@@ -170,12 +172,16 @@ _NESTED: dict[tuple[str, str], type] = {
 
 
 def quick_config(run_dir: str = "runs/quick") -> TrainConfig:
-    """The documented ``--quick`` setting: 16 envs x 32 steps, a smaller net, phase 1 then 2, ~3-5 min on 2 cores."""
+    """The documented ``--quick`` setting: 32 envs x 32 steps x 120 iterations (123 k samples), the same network
+    at half width (128), phase 1 (still air; reaching phase 2 needs 60 % success over 30 episodes, then the
+    analytic wind model is used, so no surrogate checkpoint is needed). About 2 minutes on one core; the mean
+    episode reward climbs from about -11 (leaving the district) to +60..80 (flying to the target)."""
     return TrainConfig(
-        num_envs=16, num_steps_per_env=32, max_iterations=60, save_every=5, run_dir=run_dir,
+        num_envs=32, num_steps_per_env=32, max_iterations=120, save_every=10, run_dir=run_dir,
         model=ModelConfig(hidden_dims=(128, 128), conv_channels=16, rnn_hidden_dim=128),
         ppo=PPOConfig(num_mini_batches=2, num_learning_epochs=3, learning_rate=1e-3),
-        curriculum=CurriculumConfig(window_episodes=30, min_iterations_per_phase=5, lr_max=1e-3, lr_min=1e-4,
+        curriculum=CurriculumConfig(advance_success=(0.6, 0.6, 0.6), window_episodes=30,
+                                    min_iterations_per_phase=5, lr_max=1e-3, lr_min=1e-4,
                                     lr_cycle_iterations=20),
         wind=WindConfig(model="analytic"),
     )

@@ -67,6 +67,8 @@ class BoxTrunk(nn.Module):
             raise ValueError("hidden_dims needs at least one layer (the paper uses (256, 256))")
         self.obs_dim = obs_dim
         self.box_start = box_start
+        self.box_end = box_start + BOX_DIM
+        self.n_box_vertices = N_BOXES * N_VERTICES
         self.conv_channels = conv_channels
         self.conv1 = nn.Conv1d(3, conv_channels, kernel_size=N_VERTICES, stride=N_VERTICES)
         self.conv2 = nn.Conv1d(conv_channels, conv_channels, kernel_size=3, padding=1)
@@ -81,15 +83,15 @@ class BoxTrunk(nn.Module):
         self.out_dim = in_dim
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        lead = x.shape[:-1]
+        lead: list[int] = list(x.shape[:-1])
         flat = x.reshape(-1, self.obs_dim)
-        s, e = self.box_start, self.box_start + BOX_DIM
-        boxes = flat[:, s:e].reshape(-1, N_BOXES * N_VERTICES, 3).transpose(1, 2)  # [B, 3 coords, 24 vertices]
+        s, e = self.box_start, self.box_end
+        boxes = flat[:, s:e].reshape(-1, self.n_box_vertices, 3).transpose(1, 2)  # [B, 3 coords, 24 vertices]
         z = self.act_conv1(self.conv1(boxes))  # [B, C, 3 boxes]
         z = self.act_conv2(self.conv2(z))  # [B, C, 3 boxes]
         rest = torch.cat([flat[:, :s], flat[:, e:]], dim=-1)
         h = self.hidden(torch.cat([z.flatten(1), rest], dim=-1))
-        return h.reshape(lead + (self.out_dim,))
+        return h.reshape(lead + [self.out_dim])
 
 
 class PaperLSTMPolicy(RNNModel):

@@ -99,19 +99,19 @@ def region_labels(solid: np.ndarray, wind: WindCondition) -> np.ndarray:
 def building_distances(layout: Layout, n: int = 128) -> tuple[np.ndarray, np.ndarray]:
     """Unsigned distance (metres) from every cell centre to the nearest building boundary, and that building's
     index: ((n, n) float64, (n, n) int64). With no buildings the distance is +inf and the index -1."""
-    c = cell_centres_m(n, layout.district_size_m)
-    b = layout.buildings_m
+    c = cell_centres_m(n, layout.district_size_m).astype(np.float32)
+    b = layout.buildings_m.astype(np.float32)
     if b.shape[0] == 0:
         return np.full((n, n), np.inf), np.full((n, n), -1, dtype=np.int64)
-    # per-axis signed gaps: positive outside the slab, negative inside (distance to the nearer face)
+    # per-axis gaps: positive outside the slab, negative inside (minus the distance to the nearer face)
     gx = np.maximum(b[:, 0:1] - c[None, :], c[None, :] - b[:, 2:3])  # (nb, n) over ix
     gy = np.maximum(b[:, 1:2] - c[None, :], c[None, :] - b[:, 3:4])  # (nb, n) over iy
-    gxx, gyy = gx[:, None, :], gy[:, :, None]  # (nb, n_iy, n_ix)
-    outside = np.hypot(np.maximum(gxx, 0.0), np.maximum(gyy, 0.0))
-    inside = -np.maximum(gxx, gyy)  # > 0 inside: distance to the nearest face
-    dist = np.where((gxx <= 0) & (gyy <= 0), inside, outside)
+    px2, py2 = np.maximum(gx, 0.0) ** 2, np.maximum(gy, 0.0) ** 2
+    # |box SDF|: outside hypot of the positive gaps, inside the distance to the nearest face
+    dist = np.abs(np.sqrt(py2[:, :, None] + px2[:, None, :])
+                  + np.minimum(np.maximum(gy[:, :, None], gx[:, None, :]), 0.0))  # (nb, n_iy, n_ix)
     idx = np.argmin(dist, axis=0)
-    return np.take_along_axis(dist, idx[None], axis=0)[0], idx
+    return np.take_along_axis(dist, idx[None], axis=0)[0].astype(np.float64), idx
 
 
 def sdf_channels(layout: Layout, solid: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

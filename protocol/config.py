@@ -1,0 +1,141 @@
+"""zenoh session settings of every WindSAR process: explicit mode and endpoints, multicast scouting always off.
+
+Defaults are loopback only: the wind server (``ZenohSessionConfig.server_default()``) is a peer listening on
+``tcp/127.0.0.1:7447``; a simulator/trainer (``client_default()``) is a peer connecting to it and listening nowhere.
+Across machines run one zenoh router per host and make every process a client of its local router, e.g.
+``WINDSAR_ZENOH_MODE=client WINDSAR_ZENOH_CONNECT=tcp/10.0.0.5:7447`` or the CLI flags of ``add_cli_args``.
+
+Environment variables (override the defaults, CLI flags override them):
+``WINDSAR_ZENOH_MODE`` (peer|client|router), ``WINDSAR_ZENOH_CONNECT`` / ``WINDSAR_ZENOH_LISTEN`` (comma-separated
+endpoints; empty string = none), ``WINDSAR_ZENOH_SHM`` (1/0: zenoh shared memory for same-host messages >= 3 KB).
+Tests use ``unix_socket_pair(dir)``: a unix socket needs no port, so parallel tests cannot collide.
+"""
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import os
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Mapping
+
+import zenoh
+
+DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
+_MODES = ("peer", "client", "router")
+
+
+def _split(value: str) -> tuple[str, ...]:
+    return tuple(e.strip() for e in value.split(",") if e.strip())
+
+
+@dataclass(frozen=True)
+class ZenohSessionConfig:
+    """One zenoh session: ``mode`` peer|client|router, ``listen``/``connect`` endpoint tuples,
+    ``shared_memory`` (zenoh SHM transport; both ends need it), ``adminspace`` (off unless a test reads ports).
+    Multicast scouting is always disabled (not a field on purpose)."""
+
+    mode: str = "peer"
+    listen: tuple[str, ...] = ()
+    connect: tuple[str, ...] = ()
+    shared_memory: bool = True
+    adminspace: bool = False
+
+    def __post_init__(self) -> None:
+        if self.mode not in _MODES:
+            raise ValueError(f"zenoh mode {self.mode!r} unknown; use one of {_MODES}")
+        object.__setattr__(self, "listen", tuple(self.listen))
+        object.__setattr__(self, "connect", tuple(self.connect))
+        if self.mode == "client" and not self.connect:
+            raise ValueError("zenoh client mode needs a connect endpoint (e.g. tcp/127.0.0.1:7447 of a router)")
+        if self.mode == "client" and self.listen:
+            raise ValueError("zenoh client mode cannot listen; drop the listen endpoints or use mode 'peer'")
+
+    @staticmethod
+    def server_default() -> "ZenohSessionConfig":
+        """Wind-server side: peer listening on loopback tcp/127.0.0.1:7447."""
+        return ZenohSessionConfig(mode="peer", listen=(DEFAULT_ENDPOINT,))
+
+    @staticmethod
+    def client_default() -> "ZenohSessionConfig":
+        """Simulator side: peer connecting to tcp/127.0.0.1:7447, listening nowhere."""
+        return ZenohSessionConfig(mode="peer", connect=(DEFAULT_ENDPOINT,))
+
+    @staticmethod
+    def unix_socket_pair(directory: str | Path, name: str = "windsar",
+                         shared_memory: bool = False) -> tuple["ZenohSessionConfig", "ZenohSessionConfig"]:
+        """(server, client) configs over ``unixsock-stream/<directory>/<name>.sock`` (for tests)."""
+        ep = f"unixsock-stream/{Path(directory) / name}.sock"
+        return (ZenohSessionConfig(listen=(ep,), shared_memory=shared_memory),
+                ZenohSessionConfig(connect=(ep,), shared_memory=shared_memory))
+
+    def with_env(self, env: Mapping[str, str] | None = None) -> "ZenohSessionConfig":
+        """This config with the WINDSAR_ZENOH_* environment variables applied."""
+        env = os.environ if env is None else env
+        kw: dict[str, Any] = {}
+        if "WINDSAR_ZENOH_MODE" in env:
+            kw["mode"] = env["WINDSAR_ZENOH_MODE"].strip()
+        if "WINDSAR_ZENOH_CONNECT" in env:
+            kw["connect"] = _split(env["WINDSAR_ZENOH_CONNECT"])
+        if "WINDSAR_ZENOH_LISTEN" in env:
+            kw["listen"] = _split(env["WINDSAR_ZENOH_LISTEN"])
+        elif kw.get("mode") == "client":
+            kw["listen"] = ()
+        if "WINDSAR_ZENOH_SHM" in env:
+            v = env["WINDSAR_ZENOH_SHM"].strip().lower()
+            if v not in ("0", "1", "true", "false", "on", "off"):
+                raise ValueError(f"WINDSAR_ZENOH_SHM={v!r}: use 1 or 0")
+            kw["shared_memory"] = v in ("1", "true", "on")
+        return dataclasses.replace(self, **kw)
+
+    @staticmethod
+    def from_env(role: str = "client", env: Mapping[str, str] | None = None) -> "ZenohSessionConfig":
+        """The ``role`` default ("server" or "client") with the environment variables applied."""
+        base = ZenohSessionConfig.server_default() if role == "server" else ZenohSessionConfig.client_default()
+        return base.with_env(env)
+
+    def to_zenoh(self) -> zenoh.Config:
+        """The zenoh.Config: mode, endpoints, scouting off, SHM on/off."""
+        conf = zenoh.Config()
+        conf.insert_json5("mode", json.dumps(self.mode))
+        conf.insert_json5("listen/endpoints", json.dumps(list(self.listen)))
+        conf.insert_json5("connect/endpoints", json.dumps(list(self.connect)))
+        conf.insert_json5("scouting/multicast/enabled", "false")
+        conf.insert_json5("transport/shared_memory/enabled", "true" if self.shared_memory else "false")
+        conf.insert_json5("adminspace/enabled", "true" if self.adminspace else "false")
+        return conf
+
+    def open(self) -> zenoh.Session:
+        """Open a session (the caller closes it: ``with cfg.open() as s:`` or ``try/finally: s.close()``)."""
+        return zenoh.open(self.to_zenoh())
+
+    def to_json_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+
+def add_cli_args(parser: argparse.ArgumentParser) -> None:
+    """Add --zenoh-mode, --zenoh-listen, --zenoh-connect (comma-separated endpoints), --shm/--no-shm."""
+    g = parser.add_argument_group("zenoh (defaults: loopback tcp/127.0.0.1:7447, then WINDSAR_ZENOH_* env)")
+    g.add_argument("--zenoh-mode", choices=_MODES, default=None, help="session mode (peer|client|router)")
+    g.add_argument("--zenoh-listen", default=None, help="comma-separated listen endpoints ('' = none)")
+    g.add_argument("--zenoh-connect", default=None, help="comma-separated connect endpoints, e.g. tcp/host:7447")
+    g.add_argument("--shm", dest="zenoh_shm", action="store_true", default=None, help="zenoh shared memory on")
+    g.add_argument("--no-shm", dest="zenoh_shm", action="store_false", help="zenoh shared memory off (pure TCP)")
+
+
+def from_cli(args: argparse.Namespace, role: str = "client") -> ZenohSessionConfig:
+    """Role default, then environment variables, then the CLI flags of ``add_cli_args``."""
+    cfg = ZenohSessionConfig.from_env(role)
+    kw: dict[str, Any] = {}
+    if getattr(args, "zenoh_mode", None) is not None:
+        kw["mode"] = args.zenoh_mode
+        if args.zenoh_mode == "client" and getattr(args, "zenoh_listen", None) is None:
+            kw["listen"] = ()
+    if getattr(args, "zenoh_listen", None) is not None:
+        kw["listen"] = _split(args.zenoh_listen)
+    if getattr(args, "zenoh_connect", None) is not None:
+        kw["connect"] = _split(args.zenoh_connect)
+    if getattr(args, "zenoh_shm", None) is not None:
+        kw["shared_memory"] = bool(args.zenoh_shm)
+    return dataclasses.replace(cfg, **kw)

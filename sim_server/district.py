@@ -1,0 +1,115 @@
+"""District geometry helpers: layouts (seeded or from a file), heights, spawn/target points, box vertices.
+
+All coordinates are metres in the env's own district frame (origin at the SW corner, x east, y north, z up).
+Spawn rule (paper Sec. 4.2): pick one of the four sides at random; the start is a uniform point along that side,
+``spawn_margin_m`` inside the edge, and the target a uniform point along the opposite side; both at least
+``spawn_clearance_m`` from every building, altitudes uniform in ``spawn_alt_range_m``.
+"""
+
+from __future__ import annotations
+
+from collections import OrderedDict
+
+import numpy as np
+
+from protocol.layout import Layout, load_layout_file, random_layout
+
+# Box vertex order (used by the observation): bit 0 -> x max, bit 1 -> y max, bit 2 -> z top.
+VERTEX_BITS = np.array([[(k >> 0) & 1, (k >> 1) & 1, (k >> 2) & 1] for k in range(8)], dtype=np.int64)
+
+
+def heights_of(layout: Layout, default_height_m: float) -> np.ndarray:
+    """(n,) building heights in metres; ``default_height_m`` where the layout has none (2D data sets)."""
+    if layout.heights_m is None:
+        return np.full(layout.n_buildings, float(default_height_m))
+    return np.asarray(layout.heights_m, dtype=np.float64)
+
+
+def box_vertices(rects_m: np.ndarray, heights_m: np.ndarray) -> np.ndarray:
+    """(..., 8, 3) vertices of boxes ``[xmin, ymin, xmax, ymax]`` x [0, h] in the VERTEX_BITS order."""
+    r = np.asarray(rects_m, dtype=np.float64)
+    h = np.asarray(heights_m, dtype=np.float64)
+    xs = np.stack([r[..., 0], r[..., 2]], axis=-1)
+    ys = np.stack([r[..., 1], r[..., 3]], axis=-1)
+    zs = np.stack([np.zeros_like(h), h], axis=-1)
+    return np.stack([xs[..., VERTEX_BITS[:, 0]], ys[..., VERTEX_BITS[:, 1]], zs[..., VERTEX_BITS[:, 2]]], axis=-1)
+
+
+def rect_distance(px: np.ndarray, py: np.ndarray, rects: np.ndarray) -> np.ndarray:
+    """2D distance from points (..., ) to rectangles (..., B, 4), broadcast to (..., B); 0 inside."""
+    dx = np.maximum(np.maximum(rects[..., 0] - px[..., None], px[..., None] - rects[..., 2]), 0.0)
+    dy = np.maximum(np.maximum(rects[..., 1] - py[..., None], py[..., None] - rects[..., 3]), 0.0)
+    return np.sqrt(dx * dx + dy * dy)
+
+
+class LayoutProvider:
+    """Layouts by seed (``random_layout``) with an LRU cache, or one fixed layout file for every draw."""
+
+    def __init__(self, layout_file: str | None, seed0: int, n_layouts: int, cache: int) -> None:
+        self.fixed: Layout | None = None
+        self.fixed_wind = None
+        if layout_file:
+            self.fixed, self.fixed_wind = load_layout_file(layout_file)
+        self.seed0, self.n_layouts, self.cache_size = int(seed0), int(n_layouts), int(cache)
+        self._cache: OrderedDict[int, Layout] = OrderedDict()
+
+    def draw(self, rng: np.random.Generator) -> Layout:
+        if self.fixed is not None:
+            return self.fixed
+        return self.get(self.seed0 + int(rng.integers(self.n_layouts)))
+
+    def warm(self, count: int | None = None) -> int:
+        """Generate (cache) the first ``count`` layouts of the pool now (default: all, up to the cache size);
+        each random layout takes ~3 ms. Returns how many are cached."""
+        if self.fixed is not None:
+            return 1
+        n = min(self.n_layouts, self.cache_size, count if count is not None else self.n_layouts)
+        for k in range(n):
+            self.get(self.seed0 + k)
+        return len(self._cache)
+
+    def get(self, seed: int) -> Layout:
+        lay = self._cache.get(seed)
+        if lay is None:
+            lay = random_layout(seed)
+            self._cache[seed] = lay
+            if len(self._cache) > self.cache_size:
+                self._cache.popitem(last=False)
+        else:
+            self._cache.move_to_end(seed)
+        return lay
+
+
+def sample_start_target(rng: np.random.Generator, layout: Layout, margin_m: float, clearance_m: float,
+                        alt_range_m: tuple[float, float], n_candidates: int = 64,
+                        ) -> tuple[np.ndarray, np.ndarray]:
+    """(3,) start and (3,) target points on opposite sides of the district, clear of buildings."""
+    size = layout.district_size_m
+    rects = layout.buildings_m
+    side = int(rng.integers(4))          # 0 west, 1 east, 2 south, 3 north (the start's side)
+    pts = []
+    for s in (side, side ^ 1):
+        along = rng.uniform(margin_m, size - margin_m, n_candidates)
+        across = np.full(n_candidates, margin_m if s % 2 == 0 else size - margin_m)
+        x, y = (across, along) if s < 2 else (along, across)
+        if rects.shape[0]:
+            ok = rect_distance(x, y, rects).min(axis=1) >= clearance_m
+        else:
+            ok = np.ones(n_candidates, bool)
+        if not ok.any():
+            raise RuntimeError(f"no spawn point {clearance_m} m clear of buildings along side {s} of the layout; "
+                               "lower spawn_clearance_m or spawn_margin_m")
+        k = int(np.argmax(ok))
+        pts.append(np.array([x[k], y[k], rng.uniform(*alt_range_m)]))
+    return pts[0], pts[1]
+
+
+def padded_rects(layouts: list[Layout], n_max: int | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """(N, B, 4) rects padded with empty far-away rectangles and the (N, B) valid mask."""
+    b = n_max or max(1, max(l.n_buildings for l in layouts))
+    out = np.tile(np.array([-1e7, -1e7, -1e7 + 1e-3, -1e7 + 1e-3]), (len(layouts), b, 1))
+    valid = np.zeros((len(layouts), b), bool)
+    for i, l in enumerate(layouts):
+        out[i, : l.n_buildings] = l.buildings_m
+        valid[i, : l.n_buildings] = True
+    return out, valid

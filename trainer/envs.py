@@ -1,0 +1,132 @@
+"""Building the simulator for training/evaluation, and the link to the wind service (zenoh session, client,
+maybe a wind-server subprocess we started).
+
+``WindLink.open()``: connects to ``endpoint``; if a replica serving ``model`` answers health, it is used;
+otherwise (``start_server``) ``python -m wind_server serve --model M --zenoh-listen endpoint`` is started and
+waited for; ``close()`` stops only a server this link started. ``source(prefetch)`` gives the sim's
+``ProtocolWind`` over ``PrefetchTransfer`` (default) or ``SequentialTransfer``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+from typing import Any
+
+from protocol.config import ZenohSessionConfig
+from trainer.curriculum import PhaseTask
+from trainer.wind_process import WindServerProcess, WindServerSpec, probe_health
+
+DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
+
+
+class WindLink:
+    """Owns the zenoh session + WindClient, and the wind-server subprocess when it had to start one."""
+
+    def __init__(self, model: str, endpoint: str = DEFAULT_ENDPOINT, start_server: bool = True,
+                 log_path: str | None = None, start_timeout_s: float = 120.0, request_timeout_s: float = 30.0,
+                 checkpoint: str | None = None) -> None:
+        self.model = model
+        self.endpoint = endpoint
+        self.start_server = start_server
+        self.spec = WindServerSpec(model=model, listen=endpoint, checkpoint=checkpoint, log_path=log_path)
+        self.start_timeout_s = start_timeout_s
+        self.request_timeout_s = request_timeout_s
+        self.session: Any = None
+        self.client: Any = None
+        self.proc: WindServerProcess | None = None
+        self.sources: list[Any] = []
+        self.started_server = False
+
+    def open(self) -> "WindLink":
+        from protocol.client import ClientConfig, WindClient
+
+        zcfg = ZenohSessionConfig(mode="peer", connect=(self.endpoint,), shared_memory=False)
+        self.session = zcfg.open()
+        try:
+            self.client = WindClient(self.session, ClientConfig(timeout_s=self.request_timeout_s))
+            healthy = probe_health(self.client, timeout_s=1.5)
+            if any(h.model == self.model for h in healthy):
+                return self
+            if healthy:
+                raise RuntimeError(
+                    f"a wind server at {self.endpoint} serves {sorted({h.model for h in healthy})}, not "
+                    f"{self.model!r}; stop it (make down) or pass another endpoint (--wind-endpoint)")
+            if not self.start_server:
+                raise RuntimeError(f"no wind server answers at {self.endpoint}; start one "
+                                   f"(python -m wind_server serve --model {self.model}) or drop --no-start-server")
+            self.proc = WindServerProcess(self.spec, start_timeout_s=self.start_timeout_s)
+            self.proc.start()
+            self.started_server = True
+            self.proc.wait_healthy(self.client)
+            self.client.wait_for_replicas(1, timeout_s=10.0)
+        except BaseException:
+            self.close()
+            raise
+        return self
+
+    def source(self, prefetch: bool = True) -> Any:
+        """A fresh ``sim_server.wind.ProtocolWind`` for one env (closed by ``close``)."""
+        from protocol.transfer import TransferConfig
+        from sim_server.wind import ProtocolWind
+
+        src = ProtocolWind(self.client, TransferConfig(model=self.model, timeout_s=self.request_timeout_s),
+                           prefetch=prefetch)
+        self.sources.append(src)
+        return src
+
+    def close(self) -> None:
+        for s in self.sources:
+            try:
+                s.close()
+            except Exception as e:  # keep closing the rest; report what failed
+                print(f"warning: closing a wind source failed: {e}")
+        self.sources.clear()
+        if self.client is not None:
+            self.client.close()
+            self.client = None
+        if self.session is not None:
+            self.session.close()
+            self.session = None
+        if self.proc is not None:
+            self.proc.stop()
+            self.proc = None
+
+    def __enter__(self) -> "WindLink":
+        return self.open()
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def sim_task(task: PhaseTask, max_episode_s: float | None = None) -> Any:
+    """The sim's ``TaskConfig`` for a curriculum ``PhaseTask``."""
+    from sim_server.config import TaskConfig
+
+    kw: dict[str, Any] = dict(wind_mode=task.wind_mode, speed_range_ms=tuple(task.speed_range_ms),
+                              retry_on_timeout=task.retry_on_timeout, stuck_penalty=task.stuck_penalty)
+    if max_episode_s is not None:
+        kw["max_episode_s"] = max_episode_s
+    return TaskConfig(**kw)
+
+
+def make_sim_config(num_envs: int, seed: int, task: PhaseTask, wind_source: str = "none",
+                    overrides: dict[str, Any] | None = None, **extra: Any) -> Any:
+    """``SimConfig`` with ``overrides`` (JSON-able dict of SimConfig fields; ``task_max_episode_s`` sets the time
+    limit) and ``extra`` keyword fields."""
+    from sim_server.config import SimConfig
+
+    ov = dict(overrides or {})
+    max_ep = ov.pop("task_max_episode_s", None)
+    base = SimConfig.from_dict({**ov, **extra, "num_envs": num_envs, "seed": seed, "wind_source": wind_source})
+    return dataclasses.replace(base, task=sim_task(task, max_ep))
+
+
+def make_env(sim_cfg: Any, wind: Any = None) -> Any:
+    from sim_server.vec_env import DistrictVecEnv
+
+    return DistrictVecEnv(sim_cfg, wind=wind)
+
+
+def repo_root() -> Path:
+    return Path(__file__).resolve().parents[1]

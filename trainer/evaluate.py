@@ -1,0 +1,249 @@
+"""Evaluate a trained policy (DESIGN.md command 2).
+
+    python -m trainer.evaluate --checkpoint checkpoints/policy.pt --episodes 200 --seed 7 \
+        [--layout FILE.json] [--wind-field FILE.npz] [--wind surrogate|none|uniform|analytic] [--out results]
+
+Episodes: random layouts drawn from layout seeds ``EVAL_LAYOUT_SEED0 + seed * 10**6 + [0, 10**6)`` (training
+draws from [0, 10**6), so an evaluation never sees a training layout), or the ``--layout`` file for all.
+Wind: the full phase-4 distribution of the curriculum: the episodes are split none : random : headwind =
+1 : 2 : 2 (``PHASE4_CYCLE``), random = direction U(0, 360) deg and speed U(1.3, 20) m/s, headwind = against the
+start-to-target direction; no retry after a timeout (a timeout counts as a failure). ``--wind none`` flies
+still air only; ``--wind uniform`` uses the free stream (no server); ``--wind surrogate|analytic`` asks the wind
+server (a running one at ``--wind-endpoint`` when it answers, else one started for this run and stopped after);
+``--wind-field`` flies the given field (npz ``Ux``, ``Uy``, ``dx_m``) in every windy episode.
+Episodes are assigned to the vectorised envs up front (a fixed quota per env), so short (crashing) episodes
+are not over-represented. The deterministic action (Gaussian mean) is used.
+
+Output: ``OUT/eval.json`` (metrics, config, per-episode records) and ``OUT/eval_traj_KK.png`` (paths over the
+wind map); the LAST stdout line is the JSON ``{"episodes", "success_rate", "collision_rate", "timeout_rate",
+"out_of_bounds_rate", "mean_time_s", "mean_path_m"}``; ``mean_time_s`` / ``mean_path_m`` are over the
+successful episodes (time to the target, flown path length), null when none succeeded.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from collections import Counter
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from tqdm import tqdm
+
+from trainer.config import TrainConfig, save_json_atomic
+from trainer.curriculum import PHASE4_CYCLE, PhaseTask
+from trainer.envs import DEFAULT_ENDPOINT, WindLink, make_env, make_sim_config, sim_task
+from trainer.model import PaperLSTMPolicy
+from trainer.plots import trajectory_plot
+
+EVAL_LAYOUT_SEED0 = 1_000_000_000
+OUTCOMES = ("success", "collision", "timeout", "out_of_bounds")
+
+
+def load_actor(checkpoint: str | Path, obs: Any) -> tuple[PaperLSTMPolicy, TrainConfig]:
+    """The actor of a training checkpoint (its config from the checkpoint's ``infos``), in eval mode."""
+    path = Path(checkpoint)
+    if not path.is_file():
+        raise FileNotFoundError(f"checkpoint {path} not found; train one (python -m trainer.train) or pass "
+                                "--checkpoint")
+    ck = torch.load(path, map_location="cpu", weights_only=False)
+    infos = ck.get("infos") or {}
+    if "train_config" not in infos:
+        raise ValueError(f"{path} has no infos['train_config']; it was not written by trainer.train")
+    cfg = TrainConfig.from_json_dict(infos["train_config"])
+    rsl = cfg.to_rsl()
+    actor_cfg = {k: v for k, v in rsl["actor"].items() if k != "class_name"}
+    actor = PaperLSTMPolicy(obs, rsl["obs_groups"], "actor", 3, **actor_cfg)
+    actor.load_state_dict(ck["actor_state_dict"])
+    actor.eval()
+    return actor, cfg
+
+
+def split_episodes(n: int, modes: tuple[str, ...]) -> dict[str, int]:
+    """Episodes per wind mode following the cycle's ratio (largest remainder), summing to ``n``."""
+    c = Counter(modes)
+    exact = {m: n * c[m] / len(modes) for m in c}
+    out = {m: int(v) for m, v in exact.items()}
+    for m in sorted(c, key=lambda m: -(exact[m] - out[m]))[: n - sum(out.values())]:
+        out[m] += 1
+    return {m: k for m, k in out.items() if k > 0}
+
+
+def run_mode(actor: PaperLSTMPolicy, env: Any, n_episodes: int, plot_budget: int, max_steps: int,
+             bar: tqdm) -> tuple[list[dict[str, Any]], list[dict[str, Any]]]:
+    """Fly ``n_episodes`` (fixed quota per env); returns (episode records, trajectory records for plots)."""
+    k = env.num_envs
+    quota = np.array([n_episodes // k + (1 if i < n_episodes % k else 0) for i in range(k)])
+    done_count = np.zeros(k, np.int64)
+    core = env.core
+    records: list[dict[str, Any]] = []
+    trajs: list[dict[str, Any]] = []
+    live: dict[int, dict[str, Any]] = {}
+
+    def begin(i: int) -> None:
+        if len(trajs) + len(live) < plot_budget and done_count[i] < quota[i]:
+            active = bool(core.grid.active[i])
+            live[i] = {"path": [core.pos[i].copy()], "target": core.target[i].copy(),
+                       "buildings": core.rects[i][core.valid[i]].copy(), "size": float(core.size_m[i]),
+                       "ux": core.grid.ux[i].copy() if active else None,
+                       "uy": core.grid.uy[i].copy() if active else None}
+
+    obs = env.get_observations()
+    actor.reset()
+    for i in range(k):
+        begin(i)
+    steps = 0
+    with torch.inference_mode():
+        while (done_count < quota).any():
+            if steps >= max_steps:
+                raise RuntimeError(f"evaluation did not finish {n_episodes} episodes in {max_steps} steps; "
+                                   "an episode should end by its time limit: check the sim's TaskConfig")
+            actions = actor(obs)
+            obs, _, dones, extras = env.step(actions)
+            actor.reset(dones)
+            steps += 1
+            d = dones.cpu().numpy() > 0
+            for i in live:
+                if not d[i]:
+                    live[i]["path"].append(core.pos[i].copy())
+            if not d.any():
+                continue
+            ids = np.nonzero(d)[0]
+            log = {key: v.cpu().numpy() for key, v in extras["log"].items()}
+            for j, i in enumerate(ids):
+                if done_count[i] >= quota[i]:
+                    continue
+                outcome = next((o for o in OUTCOMES if log[f"Metrics/{o}_rate"][j] > 0.5), "unknown")
+                rec = {"env": int(i), "outcome": outcome, "time_s": float(log["Metrics/episode_time_s"][j]),
+                       "path_m": float(log["Metrics/path_m"][j])}
+                records.append(rec)
+                done_count[i] += 1
+                bar.update(1)
+                if i in live:
+                    t = live.pop(int(i))
+                    t["outcome"] = outcome
+                    trajs.append(t)
+            for i in ids:
+                begin(int(i))
+    return records, trajs
+
+
+def summarize(records: list[dict[str, Any]]) -> dict[str, Any]:
+    n = len(records)
+    rate = {o: sum(r["outcome"] == o for r in records) / n if n else float("nan") for o in OUTCOMES}
+    succ = [r for r in records if r["outcome"] == "success"]
+    return {"episodes": n, "success_rate": rate["success"], "collision_rate": rate["collision"],
+            "timeout_rate": rate["timeout"], "out_of_bounds_rate": rate["out_of_bounds"],
+            "mean_time_s": float(np.mean([r["time_s"] for r in succ])) if succ else None,
+            "mean_path_m": float(np.mean([r["path_m"] for r in succ])) if succ else None}
+
+
+def parse_args(argv: list[str] | None) -> argparse.Namespace:
+    ap = argparse.ArgumentParser(description="Evaluate a WindSAR policy; prints one JSON line last.")
+    ap.add_argument("--checkpoint", default="checkpoints/policy.pt")
+    ap.add_argument("--episodes", type=int, default=200)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--layout", default=None, help="layout JSON (DESIGN.md) for every episode")
+    ap.add_argument("--wind-field", default=None, help="npz with Ux, Uy, dx_m flown instead of the wind server")
+    ap.add_argument("--wind", choices=("surrogate", "none", "uniform", "analytic"), default="surrogate")
+    ap.add_argument("--out", default="results", help="directory for eval.json and eval_traj_*.png")
+    ap.add_argument("--num-envs", type=int, default=25, help="vectorised envs (episodes are split over them)")
+    ap.add_argument("--plots", type=int, default=6, help="trajectory PNGs to write")
+    ap.add_argument("--wind-endpoint", default=DEFAULT_ENDPOINT)
+    ap.add_argument("--max-episode-s", type=float, default=None, help="time limit (default: the training one)")
+    return ap.parse_args(argv)
+
+
+def evaluate(args: argparse.Namespace) -> dict[str, Any]:
+    torch.set_num_threads(1)
+    if args.episodes < 1:
+        raise ValueError(f"--episodes must be >= 1, got {args.episodes}")
+    if not Path(args.checkpoint).is_file():
+        raise FileNotFoundError(f"checkpoint {args.checkpoint} not found; train one (python -m trainer.train) or "
+                                "pass --checkpoint")
+    for f, name in ((args.layout, "--layout"), (args.wind_field, "--wind-field")):
+        if f is not None and not Path(f).is_file():
+            raise FileNotFoundError(f"{name} {f}: no such file")
+    if args.wind == "none":
+        plan = {"none": args.episodes}
+    else:
+        plan = split_episodes(args.episodes, PHASE4_CYCLE)
+    link = None
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    t0 = time.monotonic()
+    records: list[dict[str, Any]] = []
+    trajs: list[dict[str, Any]] = []
+    bar = tqdm(total=args.episodes, desc="evaluate", unit="ep", file=sys.stderr)
+    try:
+        if args.wind in ("surrogate", "analytic") and args.wind_field is None:
+            link = WindLink(args.wind, args.wind_endpoint, start_server=True,
+                            log_path="runs/eval_wind_server.log").open()
+        cfg = None
+        for m_idx, (mode, n_ep) in enumerate(plan.items()):
+            task = PhaseTask(mode, False, False, (1.3, 20.0))
+            n_env = max(1, min(args.num_envs, n_ep))
+            if args.wind_field is not None:
+                from sim_server.wind import FieldFileWind
+                wind = FieldFileWind(args.wind_field) if mode != "none" else None
+            elif link is not None:
+                wind = link.source(prefetch=True)
+            else:
+                from sim_server.wind import make_wind_source
+                wind = make_wind_source("uniform" if args.wind == "uniform" else "none")
+            extra = {"layout_seed0": EVAL_LAYOUT_SEED0 + args.seed * 10**6, "n_layouts": 10**6}
+            if args.layout:
+                extra["layout_file"] = args.layout
+            sim_cfg = make_sim_config(n_env, args.seed * 101 + m_idx, task, wind_source="none", **extra)
+            if args.max_episode_s is not None:
+                import dataclasses
+                sim_cfg = dataclasses.replace(sim_cfg, task=sim_task(task, args.max_episode_s))
+            env = make_env(sim_cfg, wind=wind)
+            try:
+                actor, cfg = load_actor(args.checkpoint, env.get_observations())
+                max_steps = (n_ep // n_env + 2) * int(env.max_episode_length) + 10
+                budget = max(0, (args.plots * n_ep + args.episodes - 1) // args.episodes)
+                recs, tr = run_mode(actor, env, n_ep, budget, max_steps, bar)
+            finally:
+                env.close()
+            for r in recs:
+                r["wind_mode"] = mode
+            for t in tr:
+                t["wind_mode"] = mode
+            records += recs
+            trajs += tr
+    finally:
+        bar.close()
+        if link is not None:
+            link.close()
+    summary = summarize(records)
+    for k, t in enumerate(trajs[: args.plots]):
+        path = np.asarray(t["path"])
+        trajectory_plot(out / f"eval_traj_{k:02d}.png", t["buildings"], t["size"], [path], [t["outcome"]],
+                        [t["target"]], t["ux"], t["uy"],
+                        title=f"{Path(args.checkpoint).name}: episode {k}, wind {t['wind_mode']} ({args.wind}), "
+                              f"{t['outcome']}, {len(path) * 0.2:.0f} s")
+    by_mode = {m: summarize([r for r in records if r["wind_mode"] == m]) for m in plan}
+    save_json_atomic(out / "eval.json", {
+        **summary, "by_wind_mode": by_mode, "args": vars(args), "wall_s": time.monotonic() - t0,
+        "train_config": cfg.to_json_dict() if cfg else None, "episodes_detail": records})
+    return summary
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parse_args(argv)
+    try:
+        summary = evaluate(args)
+    except (FileNotFoundError, ValueError, RuntimeError, TimeoutError) as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    print(json.dumps(summary))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

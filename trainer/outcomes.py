@@ -1,0 +1,46 @@
+"""Episode outcomes counted from the sim's per-step ``extras["log"]`` (sim_server/vec_env.py docstring):
+on steps where episodes end it holds one value per finished episode under ``Metrics/success_rate``,
+``Metrics/collision_rate``, ``Metrics/timeout_rate``, ``Metrics/out_of_bounds_rate`` (0/1 each),
+``Metrics/episode_time_s`` (s) and ``Metrics/path_m`` (m)."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import torch
+
+OUTCOME_KEYS = {"success": "Metrics/success_rate", "collision": "Metrics/collision_rate",
+                "timeout": "Metrics/timeout_rate", "out_of_bounds": "Metrics/out_of_bounds_rate"}
+
+
+class OutcomeCounter:
+    """Counts finished episodes and their outcomes over one iteration (``reset`` at its start)."""
+
+    def __init__(self) -> None:
+        self.reset()
+
+    def reset(self) -> None:
+        self.episodes = 0
+        self.counts = {k: 0 for k in OUTCOME_KEYS}
+
+    @property
+    def success(self) -> int:
+        return self.counts["success"]
+
+    def add(self, dones: torch.Tensor, extras: dict[str, Any]) -> None:
+        log = extras.get("log")
+        if not log or OUTCOME_KEYS["success"] not in log:
+            n_done = int((dones > 0).sum())
+            if n_done:
+                raise RuntimeError(f"{n_done} episodes ended but extras['log'] has no {OUTCOME_KEYS['success']!r}; "
+                                   "the sim's VecEnv must log per-episode outcomes (sim_server/vec_env.py)")
+            return
+        succ = torch.as_tensor(log[OUTCOME_KEYS["success"]]).reshape(-1)
+        self.episodes += int(succ.numel())
+        for k, key in OUTCOME_KEYS.items():
+            if key in log:
+                self.counts[k] += int(torch.as_tensor(log[key]).reshape(-1).round().sum())
+
+    def rates(self) -> dict[str, float]:
+        n = self.episodes
+        return {f"{k}_rate": (c / n if n else float("nan")) for k, c in self.counts.items()}

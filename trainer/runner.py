@@ -1,0 +1,208 @@
+"""``CurriculumRunner``: rsl-rl's ``OnPolicyRunner`` with the curriculum, atomic checkpoints, resume, Ctrl-C,
+wind-wait logging and a tqdm progress bar.
+
+The iteration body is the upstream ``OnPolicyRunner.learn`` (rollout under ``inference_mode`` -> returns ->
+``alg.update()`` -> ``logger.log``) with, around it: the phase's task and learning rate set before the rollout,
+episode outcomes counted from ``extras``, ``transfer.wait_s_total`` deltas, extra TensorBoard scalars
+(``Curriculum/*``, ``Wind/wait_s``, ``Metrics/*_rate``), the curriculum advanced after the update.
+rsl-rl's own console block goes to ``<run_dir>/train_log.txt`` (the console shows the tqdm bar instead).
+
+Iteration numbering: ``current_learning_iteration`` is the NEXT iteration to run; a checkpoint written after
+iteration ``i`` stores ``iter = i + 1``, so ``--resume`` continues at ``i + 1`` (no off-by-one re-run).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import math
+import os
+import signal
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import torch
+from rsl_rl.runners import OnPolicyRunner
+from rsl_rl.utils import check_nan
+from tqdm import tqdm
+
+from trainer.config import TrainConfig, save_json_atomic
+from trainer.curriculum import Curriculum, PhaseTask
+from trainer.outcomes import OutcomeCounter
+
+LATEST = "latest.pt"
+
+
+class StopRequested:
+    """SIGINT latch: the first Ctrl-C asks the loop to stop after the current iteration, the second raises."""
+
+    def __init__(self) -> None:
+        self.flag = False
+        self._old: Any = None
+
+    def __enter__(self) -> "StopRequested":
+        def handler(signum: int, frame: Any) -> None:
+            if self.flag:
+                raise KeyboardInterrupt
+            self.flag = True
+            tqdm.write("Ctrl-C: finishing this iteration, saving a checkpoint, then stopping "
+                       "(Ctrl-C again to stop at once).")
+        try:
+            self._old = signal.signal(signal.SIGINT, handler)
+        except ValueError:  # not in the main thread (e.g. under some test runners): no latch
+            self._old = None
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        if self._old is not None:
+            signal.signal(signal.SIGINT, self._old)
+
+
+class CurriculumRunner(OnPolicyRunner):
+    """OnPolicyRunner + curriculum. ``set_task(PhaseTask)`` is forwarded to the env by ``apply_task``."""
+
+    def __init__(self, env: Any, cfg: TrainConfig, run_dir: str | os.PathLike, device: str = "cpu",
+                 apply_task: Callable[[PhaseTask], None] | None = None,
+                 wind_wait_s: Callable[[], float] | None = None, extra_json: dict[str, Any] | None = None) -> None:
+        self.train_config = cfg
+        self.run_dir = Path(run_dir)
+        self.run_dir.mkdir(parents=True, exist_ok=True)
+        super().__init__(env, cfg.to_rsl(), log_dir=str(self.run_dir), device=device)
+        self.curriculum = Curriculum(cfg.curriculum)
+        self.apply_task = apply_task
+        self.wind_wait_s = wind_wait_s or (lambda: 0.0)
+        self.extra_json = extra_json or {}
+        self.outcomes = OutcomeCounter()
+        self.last_metrics: dict[str, float] = {}
+        self._writer_ready = False
+
+    # ---- checkpoints -----------------------------------------------------------------------------------------
+    def checkpoint_infos(self) -> dict[str, Any]:
+        return {"curriculum": self.curriculum.state_dict(), "train_config": self.train_config.to_json_dict(),
+                "metrics": {k: (None if isinstance(v, float) and math.isnan(v) else v)
+                            for k, v in self.last_metrics.items()}, **self.extra_json}
+
+    def save(self, path: str, infos: dict | None = None) -> None:
+        """Atomic save (tmp + os.replace) of the model + ``<path>.json`` (config, curriculum, last metrics)."""
+        infos = self.checkpoint_infos() if infos is None else infos
+        path = str(path)
+        tmp = path + ".tmp"
+        saved = self.alg.save()
+        saved["iter"] = self.current_learning_iteration
+        saved["infos"] = infos
+        torch.save(saved, tmp)
+        os.replace(tmp, path)
+        save_json_atomic(Path(path).with_suffix(".json"), {"iteration": self.current_learning_iteration, **infos})
+
+    def load(self, path: str, load_cfg: dict | None = None, strict: bool = True,
+             map_location: str | None = None) -> dict:
+        infos = super().load(path, load_cfg, strict, map_location)
+        if infos and "curriculum" in infos:
+            self.curriculum.load_state_dict(infos["curriculum"])
+        return infos
+
+    # ---- the loop --------------------------------------------------------------------------------------------
+    def train(self, num_iterations: int, stop: StopRequested | None = None, progress: bool = True,
+              should_stop: Callable[[], bool] | None = None) -> int:
+        """Run up to ``num_iterations`` iterations (fewer on Ctrl-C or when ``should_stop()`` turns True after an
+        iteration); saves every ``save_every`` and at the end. Returns the number of iterations run."""
+        cfg = self.train_config
+        stop = stop or StopRequested()
+        if not self._writer_ready:
+            self.logger.init_logging_writer()
+            self._writer_ready = True
+        writer = self.logger.writer
+        obs = self.env.get_observations().to(self.device)
+        self.alg.train_mode()
+        start_it = self.current_learning_iteration
+        total_it = start_it + num_iterations
+        log_path = self.run_dir / "train_log.txt"
+        bar = tqdm(total=num_iterations, desc="train", unit="it", disable=not progress, dynamic_ncols=True)
+        done = 0
+        try:
+            for it in range(start_it, total_it):
+                task = self.curriculum.task()
+                if self.apply_task is not None:
+                    self.apply_task(task)
+                lr = self.curriculum.learning_rate()
+                self.alg.learning_rate = lr
+                for group in self.alg.optimizer.param_groups:
+                    group["lr"] = lr
+                wait0 = self.wind_wait_s()
+                self.outcomes.reset()
+                t0 = time.time()
+                with torch.inference_mode():
+                    for _ in range(cfg.num_steps_per_env):
+                        actions = self.alg.act(obs)
+                        obs, rewards, dones, extras = self.env.step(actions.to(self.env.device))
+                        check_nan(obs, rewards, dones)
+                        obs, rewards, dones = obs.to(self.device), rewards.to(self.device), dones.to(self.device)
+                        self.alg.process_env_step(obs, rewards, dones, extras)
+                        self.logger.process_env_step(rewards, dones, extras, None)
+                        self.outcomes.add(dones, extras)
+                    collect_s = time.time() - t0
+                    t1 = time.time()
+                    self.alg.compute_returns(obs)
+                loss = self.alg.update()
+                learn_s = time.time() - t1
+                wait_s = self.wind_wait_s() - wait0
+                self.current_learning_iteration = it + 1
+                phase = self.curriculum.phase
+                with open(log_path, "a", encoding="utf-8") as f, contextlib.redirect_stdout(f):
+                    print(f"[phase {phase} task {task.wind_mode} lr {lr:.2e} wind_wait_s {wait_s:.3f}]")
+                    self.logger.log(it=it, start_it=start_it, total_it=total_it, collect_time=collect_s,
+                                    learn_time=learn_s, loss_dict=loss, learning_rate=lr,
+                                    action_std=self.alg.get_policy().output_std, rnd_weight=None)
+                o = self.outcomes
+                advanced = self.curriculum.end_iteration(it, o.success, o.episodes)
+                m = {"iteration": it, "phase": phase, "lr": lr, "wind_wait_s": wait_s, "collect_s": collect_s,
+                     "learn_s": learn_s, "episodes": o.episodes, **o.rates(),
+                     "window_success_rate": self.curriculum.success_rate,
+                     "mean_reward": _mean(self.logger.rewbuffer), "samples_per_s":
+                         cfg.num_envs * cfg.num_steps_per_env / max(collect_s + learn_s, 1e-9)}
+                self.last_metrics = m
+                if writer is not None:
+                    writer.add_scalar("Curriculum/phase", phase, it)
+                    writer.add_scalar("Curriculum/window_success_rate", _nan0(m["window_success_rate"]), it)
+                    writer.add_scalar("Wind/wait_s", wait_s, it)
+                    writer.add_scalar("Wind/wait_frac", wait_s / max(collect_s, 1e-9), it)
+                with open(self.run_dir / "metrics.jsonl", "a", encoding="utf-8") as f:
+                    f.write(_json_line(m) + "\n")
+                if advanced:
+                    h = self.curriculum.history[-1]
+                    tqdm.write(f"curriculum: phase {h['from_phase']} -> {h['to_phase']} at iteration {it} "
+                               f"(success {h['success_rate']:.2f} >= {h['threshold']:.2f})")
+                    with open(log_path, "a", encoding="utf-8") as f:
+                        f.write(f"CURRICULUM ADVANCE {h}\n")
+                done += 1
+                bar.update(1)
+                bar.set_postfix(ph=phase, succ=f"{_nan0(m['success_rate']):.2f}",
+                                win=f"{_nan0(m['window_success_rate']):.2f}",
+                                rew=f"{_nan0(m['mean_reward']):.1f}", wait=f"{wait_s:.2f}s",
+                                sps=f"{m['samples_per_s']:.0f}")
+                if (it + 1) % cfg.save_every == 0:
+                    self.save(str(self.run_dir / LATEST))
+                if stop.flag or (should_stop is not None and should_stop()):
+                    break
+        finally:
+            bar.close()
+            if done:
+                self.save(str(self.run_dir / LATEST))
+            if writer is not None:
+                writer.flush()
+        return done
+
+
+def _mean(xs: Any) -> float:
+    xs = list(xs)
+    return sum(xs) / len(xs) if xs else float("nan")
+
+
+def _nan0(x: float) -> float:
+    return 0.0 if x is None or (isinstance(x, float) and math.isnan(x)) else float(x)
+
+
+def _json_line(d: dict[str, Any]) -> str:
+    import json
+    return json.dumps({k: (None if isinstance(v, float) and math.isnan(v) else v) for k, v in d.items()})

@@ -1,0 +1,232 @@
+"""Train the PPO-LSTM policy through the four-phase curriculum.
+
+    python -m trainer.train                       # full curriculum (TrainConfig defaults), run dir runs/train
+    python -m trainer.train --quick               # small documented setting (quick_config), runs/quick
+    python -m trainer.train --resume              # continue runs/train/latest.pt: same iteration and phase
+    python -m trainer.train --resume --max-minutes 12   # a resumable chunk (what the shared machine needs)
+    python -m trainer.train --transfer sequential --wind-model analytic
+    python -m trainer.train --resume --export     # also copy the checkpoint to checkpoints/policy.pt (+.json, log)
+
+Phase 1 needs no wind: the env is built without a wind server. When the curriculum reaches phase 2 the env is
+rebuilt with wind from the wind service (``WindLink``: the running server at ``--wind-endpoint`` when it
+serves ``--wind-model``, otherwise a subprocess started here and stopped at the end), through the prefetch
+transfer unless ``--transfer sequential``. Ctrl-C: the iteration finishes, a checkpoint is saved (atomic),
+the wind server we started is stopped, exit code 130.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import os
+import platform
+import shutil
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import torch
+
+from trainer.config import TrainConfig, WindConfig, quick_config, save_json_atomic
+from trainer.envs import DEFAULT_ENDPOINT, WindLink, make_env, make_sim_config, repo_root
+from trainer.runner import LATEST, CurriculumRunner, StopRequested
+
+POLICY_PATH = "checkpoints/policy.pt"
+
+
+def parse_args(argv: list[str] | None) -> argparse.Namespace:
+    ap = argparse.ArgumentParser(description="Train the WindSAR PPO-LSTM policy (4-phase curriculum).")
+    ap.add_argument("--quick", action="store_true", help="small setting that shows learning in a few minutes")
+    ap.add_argument("--resume", action="store_true", help="continue <run-dir>/latest.pt (or --resume-from)")
+    ap.add_argument("--resume-from", default=None, help="checkpoint to continue from, e.g. checkpoints/policy.pt")
+    ap.add_argument("--run-dir", default=None, help="run directory (default runs/train, runs/quick for --quick)")
+    ap.add_argument("--transfer", choices=("prefetch", "sequential"), default=None)
+    ap.add_argument("--wind-model", choices=("surrogate", "analytic", "uniform"), default=None,
+                    help="the wind server's --model (analytic: no surrogate checkpoint needed)")
+    ap.add_argument("--wind-endpoint", default=DEFAULT_ENDPOINT, help="zenoh endpoint of the wind server")
+    ap.add_argument("--no-start-server", action="store_true", help="never start a wind server; need a running one")
+    ap.add_argument("--iterations", type=int, default=None, help="iterations in this invocation (default: to the "
+                                                                  "config's max_iterations)")
+    ap.add_argument("--max-minutes", type=float, default=None, help="stop cleanly (checkpoint) after this long")
+    ap.add_argument("--num-envs", type=int, default=None)
+    ap.add_argument("--steps-per-env", type=int, default=None)
+    ap.add_argument("--seed", type=int, default=None)
+    ap.add_argument("--start-phase", type=int, choices=(1, 2, 3, 4), default=None)
+    ap.add_argument("--export", action="store_true", help=f"copy the final checkpoint to {POLICY_PATH}")
+    ap.add_argument("--no-progress", action="store_true", help="no tqdm bar (logs only)")
+    return ap.parse_args(argv)
+
+
+def resolve_config(args: argparse.Namespace) -> tuple[TrainConfig, Path, Path | None]:
+    """(config, run_dir, checkpoint to resume or None)."""
+    run_dir = Path(args.run_dir or ("runs/quick" if args.quick else "runs/train"))
+    resume_path: Path | None = None
+    if args.resume or args.resume_from:
+        resume_path = Path(args.resume_from) if args.resume_from else run_dir / LATEST
+        if not resume_path.is_file():
+            raise SystemExit(f"error: --resume: no checkpoint at {resume_path}; train without --resume first")
+        meta = json.loads(resume_path.with_suffix(".json").read_text())
+        cfg = TrainConfig.from_json_dict(meta["train_config"])
+    else:
+        if (run_dir / LATEST).exists():
+            raise SystemExit(f"error: {run_dir / LATEST} exists; pass --resume to continue it or choose a new "
+                             "--run-dir")
+        cfg = quick_config(str(run_dir)) if args.quick else TrainConfig(run_dir=str(run_dir))
+    changes: dict[str, Any] = {"run_dir": str(run_dir)}
+    if args.num_envs is not None:
+        changes["num_envs"] = args.num_envs
+    if args.steps_per_env is not None:
+        changes["num_steps_per_env"] = args.steps_per_env
+    if args.seed is not None:
+        changes["seed"] = args.seed
+    wind: WindConfig = cfg.wind
+    if args.transfer:
+        wind = dataclasses.replace(wind, transfer=args.transfer)
+    if args.wind_model:
+        wind = dataclasses.replace(wind, model=args.wind_model)
+    if args.no_start_server:
+        wind = dataclasses.replace(wind, start_server=False)
+    changes["wind"] = wind
+    if args.start_phase is not None and resume_path is None:
+        changes["curriculum"] = dataclasses.replace(cfg.curriculum, start_phase=args.start_phase)
+    return cfg.replace(**changes), run_dir, resume_path
+
+
+def export_policy(run_dir: Path, dest: str = POLICY_PATH) -> Path:
+    """Copy latest.pt (+ .json, the per-iteration metrics log) to ``dest`` atomically."""
+    src = run_dir / LATEST
+    dst = repo_root() / dest
+    dst.parent.mkdir(parents=True, exist_ok=True)
+    tmp = dst.with_name(dst.name + ".tmp")
+    shutil.copyfile(src, tmp)
+    tmp.replace(dst)
+    meta = json.loads(src.with_suffix(".json").read_text())
+    meta["exported_from"] = str(run_dir / LATEST)
+    log = run_dir / "metrics.jsonl"
+    if log.exists():
+        rows = [json.loads(x) for x in log.read_text().splitlines() if x.strip()]
+        meta["provenance"] = {
+            "training_compute_s": round(sum(r["collect_s"] + r["learn_s"] for r in rows), 1),
+            "samples": len(rows) * meta["train_config"]["num_envs"] * meta["train_config"]["num_steps_per_env"],
+            "machine": {"cpus": os.cpu_count(), "platform": platform.platform(), "torch": torch.__version__,
+                        "device": "cpu", "torch_threads": meta["train_config"]["torch_threads"]},
+            "exported_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+            "training_log": dst.stem + "_train_log.jsonl"}
+        shutil.copyfile(log, dst.with_name(dst.stem + "_train_log.jsonl"))
+    save_json_atomic(dst.with_suffix(".json"), meta)
+    return dst
+
+
+def _needs_wind(phase: int) -> bool:
+    return phase >= 2
+
+
+def run(args: argparse.Namespace) -> int:
+    cfg, run_dir, resume_path = resolve_config(args)
+    torch.set_num_threads(cfg.torch_threads)
+    torch.manual_seed(cfg.seed)
+    run_dir.mkdir(parents=True, exist_ok=True)
+    save_json_atomic(run_dir / "train_config.json", cfg.to_json_dict())
+    t_start = time.monotonic()
+    deadline = None if args.max_minutes is None else t_start + 60.0 * args.max_minutes
+    remaining = args.iterations
+    link: WindLink | None = None
+    code = 0
+    ckpt = resume_path
+    with StopRequested() as stop:
+        try:
+            while True:
+                # phase of the checkpoint (or the config's start phase) decides whether wind is needed
+                phase = cfg.curriculum.start_phase
+                if ckpt is not None:
+                    meta = json.loads(Path(ckpt).with_suffix(".json").read_text())
+                    phase = int(meta["curriculum"]["phase"])
+                    done_its = int(meta["iteration"])
+                else:
+                    done_its = 0
+                left = cfg.max_iterations - done_its
+                if remaining is not None:
+                    left = min(left, remaining)
+                if left <= 0:
+                    print(f"nothing to do: iteration {done_its} of max_iterations {cfg.max_iterations}")
+                    break
+                wind_src = None
+                if _needs_wind(phase):
+                    if link is None:
+                        link = WindLink(cfg.wind.model, args.wind_endpoint, cfg.wind.start_server,
+                                        log_path=str(run_dir / "wind_server.log"),
+                                        start_timeout_s=cfg.wind.server_start_timeout_s,
+                                        request_timeout_s=cfg.wind.request_timeout_s).open()
+                        print(f"wind: {cfg.wind.model} at {args.wind_endpoint} "
+                              f"({'started here' if link.started_server else 'already running'}), "
+                              f"transfer {cfg.wind.transfer}")
+                    wind_src = link.source(prefetch=cfg.wind.transfer == "prefetch")
+                from trainer.curriculum import task_for_phase
+                sim_cfg = make_sim_config(cfg.num_envs, cfg.seed + done_its, task_for_phase(phase, 0, cfg.curriculum),
+                                          wind_source="none", overrides=cfg.sim_overrides)
+                env = make_env(sim_cfg, wind=wind_src)
+                try:
+                    runner = CurriculumRunner(
+                        env, cfg, run_dir, apply_task=lambda t, e=env: e.set_task(
+                            _sim_task(t, cfg)),
+                        wind_wait_s=lambda s=wind_src: float(getattr(s, "wait_s_total", 0.0)) if s else 0.0,
+                        extra_json={"sim_config": json.loads(sim_cfg.to_json())})
+                    if ckpt is not None:
+                        runner.load(str(ckpt))
+                    start_phase = runner.curriculum.phase
+
+                    def should_stop() -> bool:
+                        if deadline is not None and time.monotonic() > deadline:
+                            return True
+                        return _needs_wind(runner.curriculum.phase) != _needs_wind(start_phase)
+
+                    n = runner.train(left, stop=stop, progress=not args.no_progress, should_stop=should_stop)
+                finally:
+                    getattr(env, "close", lambda: None)()
+                if remaining is not None:
+                    remaining -= n
+                ckpt = run_dir / LATEST
+                if stop.flag:
+                    code = 130
+                    break
+                if deadline is not None and time.monotonic() > deadline:
+                    print(f"--max-minutes reached: stopped after iteration {runner.current_learning_iteration}; "
+                          f"continue with: python -m trainer.train --resume --run-dir {run_dir}")
+                    break
+                if _needs_wind(runner.curriculum.phase) == _needs_wind(start_phase):
+                    break  # finished the requested iterations
+                print(f"phase {runner.curriculum.phase}: rebuilding the env with wind")
+        except KeyboardInterrupt:
+            code = 130
+        finally:
+            if link is not None:
+                link.close()
+    if (run_dir / LATEST).exists():
+        meta = json.loads((run_dir / LATEST).with_suffix(".json").read_text())
+        print(_json_safe({"run_dir": str(run_dir), "iteration": meta["iteration"],
+                          "phase": meta["curriculum"]["phase"], "wall_s": round(time.monotonic() - t_start, 1),
+                          **{k: meta["metrics"].get(k) for k in ("success_rate", "window_success_rate",
+                                                                  "collision_rate", "mean_reward")}}))
+        if args.export:
+            print(f"exported {export_policy(run_dir)}")
+    return code
+
+
+def _json_safe(d: dict[str, Any]) -> str:
+    return json.dumps({k: (None if isinstance(v, float) and v != v else v) for k, v in d.items()})
+
+
+def _sim_task(task: Any, cfg: TrainConfig) -> Any:
+    from trainer.envs import sim_task
+
+    return sim_task(task, cfg.sim_overrides.get("task_max_episode_s"))
+
+
+def main(argv: list[str] | None = None) -> int:
+    return run(parse_args(argv))
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,113 @@
+"""Start, probe and stop the wind service as a separate process (``python -m wind_server serve``).
+
+The trainer never imports ``wind_server``: it talks to it over zenoh (``protocol``) and owns, at most, the
+subprocess it started. ``probe_health`` asks ``windsar/wind/health/*`` for ``HealthReply`` messages;
+``WindServerProcess`` starts the server in its own process group (so a Ctrl-C in the terminal reaches the
+trainer first, which then stops the server with SIGINT -> SIGTERM -> SIGKILL after grace periods).
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from protocol.config import ZenohSessionConfig
+from protocol.schemas import HealthReply
+
+
+def probe_health(client: Any, timeout_s: float = 1.0, model: str | None = None) -> list[HealthReply]:
+    """The ``HealthReply`` of every replica that answers ``client`` (a ``WindClient``) within ``timeout_s``,
+    optionally only those serving ``model``."""
+    return [h for h in client.health(timeout_s=timeout_s) if model is None or h.model == model]
+
+
+@dataclass(frozen=True)
+class WindServerSpec:
+    """How to start the service: ``--model`` and the endpoint it listens on (the trainer connects there)."""
+
+    model: str = "surrogate"
+    listen: str = "tcp/127.0.0.1:7447"
+    checkpoint: str | None = None
+    log_path: str | None = None          # server stdout/stderr go here (None: inherit the terminal)
+    extra_args: tuple[str, ...] = ()
+
+    def client_config(self) -> ZenohSessionConfig:
+        return ZenohSessionConfig(mode="peer", connect=(self.listen,), shared_memory=False)
+
+
+class WindServerProcess:
+    """A wind server subprocess; ``with WindServerProcess(spec) as proc:`` starts it and waits for health."""
+
+    def __init__(self, spec: WindServerSpec, start_timeout_s: float = 120.0) -> None:
+        self.spec = spec
+        self.start_timeout_s = start_timeout_s
+        self.proc: subprocess.Popen | None = None
+        self._log_file = None
+
+    def command(self) -> list[str]:
+        cmd = [sys.executable, "-m", "wind_server", "serve", "--model", self.spec.model,
+               "--zenoh-mode", "peer", "--zenoh-listen", self.spec.listen, "--zenoh-connect", ""]
+        if self.spec.checkpoint:
+            cmd += ["--checkpoint", self.spec.checkpoint]
+        return cmd + list(self.spec.extra_args)
+
+    def start(self) -> None:
+        if self.spec.log_path:
+            Path(self.spec.log_path).parent.mkdir(parents=True, exist_ok=True)
+            self._log_file = open(self.spec.log_path, "ab")
+        out = self._log_file if self._log_file is not None else None
+        env = dict(os.environ, PYTHONUNBUFFERED="1")
+        self.proc = subprocess.Popen(self.command(), stdout=out, stderr=subprocess.STDOUT if out else None,
+                                     start_new_session=True, env=env, cwd=str(Path(__file__).resolve().parents[1]))
+
+    def wait_healthy(self, client: Any) -> HealthReply:
+        """Poll health until this server's model answers; raise if the process dies or the timeout passes."""
+        t0 = time.monotonic()
+        while time.monotonic() - t0 < self.start_timeout_s:
+            if self.proc is not None and self.proc.poll() is not None:
+                raise RuntimeError(
+                    f"wind server exited with code {self.proc.returncode} before becoming healthy "
+                    f"(command: {' '.join(self.command())}; log: {self.spec.log_path or 'terminal'}). "
+                    "Check the log; for a run without a surrogate checkpoint use --wind-model analytic.")
+            replies = probe_health(client, timeout_s=1.0, model=self.spec.model)
+            if replies:
+                return replies[0]
+            time.sleep(0.5)
+        self.stop()
+        raise TimeoutError(f"wind server ({self.spec.model}) not healthy after {self.start_timeout_s:.0f} s on "
+                           f"{self.spec.listen}; see {self.spec.log_path or 'the terminal output'}")
+
+    def stop(self, grace_s: float = 10.0) -> int | None:
+        """Stop the server and its process group (SIGINT, then SIGTERM, then SIGKILL). Returns its exit code."""
+        p = self.proc
+        if p is None:
+            return None
+        if p.poll() is None:
+            for sig, wait in ((signal.SIGINT, grace_s), (signal.SIGTERM, 5.0), (signal.SIGKILL, 5.0)):
+                try:
+                    os.killpg(p.pid, sig)
+                except ProcessLookupError:
+                    break
+                try:
+                    p.wait(timeout=wait)
+                    break
+                except subprocess.TimeoutExpired:
+                    continue
+        if self._log_file is not None:
+            self._log_file.close()
+            self._log_file = None
+        self.proc = None
+        return p.returncode
+
+    def __enter__(self) -> "WindServerProcess":
+        self.start()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()

@@ -1,0 +1,187 @@
+"""CLI of the OpenFOAM ground-truth generator.
+
+    python -m wind_server.cfd generate --out data/cfd/openfoam-urans-128 --seeds 2000:2400 --workers 1
+        [--n 128] [--speed 5] [--steps-scale 1.0] [--work-dir DIR] [--tag gen] [--keep-cases]
+    python -m wind_server.cfd reproduce CASE.npz [CASE.npz ...] [--results results/cfd_reproduction.json]
+    python -m wind_server.cfd check        # is OpenFOAM installed?
+
+Exit status: 0 on success, 1 when any case failed, 2 on bad arguments or a missing OpenFOAM install.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import signal
+import sys
+import time
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import replace
+from pathlib import Path
+
+from tqdm import tqdm
+
+from .config import CfdConfig
+from .generate import DEFAULT_WORK_ROOT, SHARED_SEEDS, case_name, generate_one, reproduce
+from .runner import CfdError, OpenFoamMissingError, check_openfoam
+
+
+def _parse_seeds(text: str) -> list[int]:
+    try:
+        if ":" in text:
+            a, b = (int(v) for v in text.split(":", 1))
+            seeds = list(range(a, b))
+        else:
+            seeds = [int(v) for v in text.split(",") if v]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--seeds: expected A:B (half-open) or a comma list, got {text!r}")
+    if not seeds:
+        raise argparse.ArgumentTypeError(f"--seeds: {text!r} selects no seed")
+    return seeds
+
+
+def _cfg(args: argparse.Namespace) -> CfdConfig:
+    return CfdConfig(n=args.n, speed_ms=args.speed, steps_scale=args.steps_scale)
+
+
+def cmd_generate(args: argparse.Namespace) -> int:
+    shared = [s for s in args.seeds if s in SHARED_SEEDS]
+    if shared:
+        print(f"error: --seeds overlaps the shared data set's seeds 1000-1044 ({shared[0]}...); use other seeds",
+              file=sys.stderr)
+        return 2
+    cfg = _cfg(args)
+    out, work = Path(args.out), Path(args.work_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    work.mkdir(parents=True, exist_ok=True)
+    cfg_path = out / "generator_config.json"
+    if cfg_path.exists():
+        old = json.loads(cfg_path.read_text())
+        diff = sorted(k for k, v in cfg.to_json_dict().items() if old.get(k) != v)
+        if diff:
+            print(f"error: {out} holds cases made with other settings ({', '.join(f'{k}={old.get(k)}' for k in diff)}"
+                  f"); never mix recipes in one data set: choose another --out", file=sys.stderr)
+            return 2
+    cfg_path.write_text(json.dumps(cfg.to_json_dict(), indent=1))
+    todo = [s for s in args.seeds if not (out / f"{case_name(s)}.npz").exists()]
+    done_before = len(args.seeds) - len(todo)
+    failures: list[str] = []
+    bar = tqdm(total=len(args.seeds), initial=done_before, desc="openfoam cases", unit="case", dynamic_ncols=True)
+
+    def report(r: dict) -> None:
+        bar.update(1)
+        bar.set_postfix(last=f"{r['seed']}:{r['wall_s']:.0f}s", failed=len(failures))
+        tqdm.write(f"{time.strftime('%H:%M:%S')} {r['status']} seed {r['seed']} in {r['wall_s']:.1f} s -> {r['path']}")
+
+    def fail(seed: int, e: Exception) -> None:
+        failures.append(f"seed {seed}: {e}")
+        bar.update(1)
+        tqdm.write(f"{time.strftime('%H:%M:%S')} FAILED seed {seed}: {e}")
+
+    try:
+        if args.workers <= 1:
+            for s in todo:
+                try:
+                    report(generate_one(s, out, cfg, work, args.tag, args.keep_cases))
+                except OpenFoamMissingError:
+                    raise
+                except (CfdError, RuntimeError, ValueError) as e:
+                    fail(s, e)
+        else:
+            with ProcessPoolExecutor(max_workers=args.workers) as pool:
+                futs = {pool.submit(generate_one, s, out, cfg, work, args.tag, args.keep_cases): s for s in todo}
+                for f in as_completed(futs):
+                    try:
+                        report(f.result())
+                    except OpenFoamMissingError:
+                        for g in futs:
+                            g.cancel()
+                        raise
+                    except (CfdError, RuntimeError, ValueError) as e:
+                        fail(futs[f], e)
+    finally:
+        bar.close()
+    n_ok = len(args.seeds) - len(failures)
+    print(json.dumps({"cases": len(args.seeds), "present": n_ok, "generated_now": n_ok - done_before,
+                      "failed": len(failures), "out": str(out)}))
+    if failures:
+        print(f"{len(failures)} case(s) failed; their folders are kept under {work}:", file=sys.stderr)
+        for f in failures:
+            print("  " + f.splitlines()[0], file=sys.stderr)
+        return 1
+    return 0
+
+
+def cmd_reproduce(args: argparse.Namespace) -> int:
+    cfg = replace(_cfg(args))
+    results_path = Path(args.results)
+    results = json.loads(results_path.read_text()) if results_path.exists() else {}
+    results.setdefault("cases", {})
+    bar = tqdm(args.cases, desc="reproduce", unit="case", dynamic_ncols=True)
+    worst = 0.0
+    for path in bar:
+        bar.set_postfix(case=Path(path).stem)
+        r = reproduce(path, cfg, Path(args.work_dir), save_npz=args.save_dir and
+                      Path(args.save_dir) / Path(path).name, keep_case=args.keep_cases)
+        results["cases"][r["case"]] = r
+        worst = max(worst, r["rel_l2_velocity"])
+        tqdm.write(f"{r['case']}: rel L2 velocity {r['rel_l2_velocity']:.4f}, p {r['rel_l2_p_mean_removed']:.4f}, "
+                   f"k {r['rel_l2_k']:.4f}, wall {r['wall_s']:.1f} s")
+    all_cases = results["cases"].values()
+    results.update({"tolerance_rel_l2_velocity": args.tolerance,
+                    "max_rel_l2_velocity": max(c["rel_l2_velocity"] for c in all_cases),
+                    "all_within_tolerance": all(c["rel_l2_velocity"] <= args.tolerance for c in all_cases),
+                    "command": "python -m wind_server.cfd reproduce " + " ".join(str(c) for c in args.cases)})
+    results_path.parent.mkdir(parents=True, exist_ok=True)
+    results_path.write_text(json.dumps(results, indent=1))
+    print(json.dumps({"cases": len(args.cases), "max_rel_l2_velocity": worst, "results": str(results_path)}))
+    return 0 if worst <= args.tolerance else 1
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="python -m wind_server.cfd", description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = p.add_subparsers(dest="cmd", required=True)
+
+    def common(sp: argparse.ArgumentParser) -> None:
+        sp.add_argument("--n", type=int, default=128, help="district cells per side (default 128)")
+        sp.add_argument("--speed", type=float, default=5.0, help="inlet speed m/s (default 5)")
+        sp.add_argument("--steps-scale", type=float, default=1.0,
+                        help="factor on iteration counts and simulated times (1.0 for data; < 1 only for tests)")
+        sp.add_argument("--work-dir", default=str(DEFAULT_WORK_ROOT), help="where case folders are built")
+        sp.add_argument("--keep-cases", action="store_true", help="keep case folders after extraction")
+
+    g = sub.add_parser("generate", help="generate cases for a range of layout seeds")
+    g.add_argument("--out", required=True, help="output folder of case_SSSSSSS.npz")
+    g.add_argument("--seeds", required=True, type=_parse_seeds, help="A:B (half-open) or a,b,c")
+    g.add_argument("--workers", type=int, default=1, help="parallel cases (one core each)")
+    g.add_argument("--tag", default="gen", help="tag stored in meta_json (default 'gen')")
+    common(g)
+    r = sub.add_parser("reproduce", help="rebuild stored cases and compare the velocity")
+    r.add_argument("cases", nargs="+", help="case npz files (e.g. ../shared/datasets/openfoam-urans-128/...)")
+    r.add_argument("--results", default="results/cfd_reproduction.json")
+    r.add_argument("--tolerance", type=float, default=0.03, help="relative L2 tolerance of the velocity")
+    r.add_argument("--save-dir", default=None, help="also save the reproduced npz files here")
+    common(r)
+    sub.add_parser("check", help="check that OpenFOAM is installed")
+    args = p.parse_args(argv)
+    # SIGTERM -> SystemExit, so the running OpenFOAM tool is killed too (run_tool) instead of left orphaned
+    signal.signal(signal.SIGTERM, lambda signum, frame: sys.exit(128 + signum))
+    try:
+        check_openfoam()
+        if args.cmd == "check":
+            print("OpenFOAM found")
+            return 0
+        if args.cmd == "generate":
+            return cmd_generate(args)
+        return cmd_reproduce(args)
+    except OpenFoamMissingError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    except ValueError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

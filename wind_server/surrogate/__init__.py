@@ -1,0 +1,1 @@
+"""The convolutional encoder-decoder wind surrogate: model, training and inference."""

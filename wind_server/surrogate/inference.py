@@ -1,0 +1,90 @@
+"""Load the trained surrogate and predict wind fields for batches of (layout, wind).
+
+    s = Surrogate.load("checkpoints/wind_surrogate.pt")
+    fields = s.predict([layout_a, layout_b], [wind_a, wind_b])     # list[WindField], m/s, [iy, ix]
+
+Speed enters by Reynolds independence (checked on data, see ../shared/datasets/README.md and
+``python -m wind_server.data.store reynolds``): the network predicts u/U_in and p/U_in^2, which are multiplied by
+``speed_ms`` and ``speed_ms**2``. The grid is the model's N (128): dx = district_size_m / N. Geometry is scaled by
+the district size, so another district size is accepted (the training data are all 914.4 m).
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+import torch
+
+from protocol.layout import Layout, WindCondition
+from protocol.schemas import WindField
+from wind_server.geometry import CHANNELS, input_channels, solid_mask
+from wind_server.surrogate.model import ModelConfig, SurrogateNet
+
+DEFAULT_CHECKPOINT = Path(__file__).resolve().parents[2] / "checkpoints" / "wind_surrogate.pt"
+GRID_N = 128
+
+
+class Surrogate:
+    """A loaded surrogate network (CPU, inference mode). ``last_model_ms``: model time of the last predict()."""
+
+    def __init__(self, net: SurrogateNet, n: int = GRID_N, source: str = "") -> None:
+        self.net = net.eval().to(memory_format=torch.channels_last)
+        self.n = n
+        self.source = source
+        self.last_model_ms = 0.0
+
+    @staticmethod
+    def load(path: str | Path = DEFAULT_CHECKPOINT, threads: int | None = None) -> "Surrogate":
+        """Load a checkpoint written by ``wind_server.surrogate.train`` (``torch.load(weights_only=True)``).
+        ``threads`` sets ``torch.set_num_threads`` when given."""
+        path = Path(path)
+        if not path.is_file():
+            raise FileNotFoundError(f"surrogate checkpoint {path} not found; train one with "
+                                    "`python -m wind_server.surrogate.train` or pass --checkpoint")
+        if threads is not None:
+            torch.set_num_threads(threads)
+        blob = torch.load(path, map_location="cpu", weights_only=True)
+        if not isinstance(blob, dict) or blob.get("format") != "windsar-surrogate-v1":
+            raise ValueError(f"{path}: not a windsar-surrogate-v1 checkpoint")
+        if list(blob["channels"]) != list(CHANNELS):
+            raise ValueError(f"{path}: input channels {blob['channels']} differ from this code's {CHANNELS}; retrain")
+        net = SurrogateNet(ModelConfig(**blob["model_config"]))
+        net.load_state_dict(blob["state_dict"])
+        return Surrogate(net, source=str(path))
+
+    def prepare(self, layouts: Sequence[Layout], winds: Sequence[WindCondition]) -> tuple[torch.Tensor, torch.Tensor]:
+        """Inputs (B, C, N, N) and air masks (B, 1, N, N) for the cases."""
+        if len(layouts) != len(winds):
+            raise ValueError(f"predict: {len(layouts)} layouts but {len(winds)} winds; give one wind per layout")
+        xs, airs = [], []
+        for lay, w in zip(layouts, winds):
+            solid = solid_mask(lay, self.n)
+            xs.append(input_channels(lay, w, self.n, solid=solid))
+            airs.append((solid == 0).astype(np.float32)[None])
+        return torch.from_numpy(np.stack(xs)), torch.from_numpy(np.stack(airs))
+
+    def predict_normalised(self, x: torch.Tensor, air: torch.Tensor) -> np.ndarray:
+        """(B, 3, N, N) u_x/U_in, u_y/U_in, p/U_in^2 for prepared inputs; sets ``last_model_ms``."""
+        t0 = time.perf_counter()
+        with torch.inference_mode():
+            out = self.net(x.contiguous(memory_format=torch.channels_last), air).numpy()
+        self.last_model_ms = (time.perf_counter() - t0) * 1e3
+        return np.ascontiguousarray(out)
+
+    def predict(self, layouts: Sequence[Layout], winds: Sequence[WindCondition]) -> list[WindField]:
+        """One WindField per case: ux, uy in m/s (0 in solid), p in m^2/s^2, model "surrogate"."""
+        if not layouts:
+            return []
+        x, air = self.prepare(layouts, winds)
+        out = self.predict_normalised(x, air)
+        per_case_ms = self.last_model_ms / len(layouts)
+        fields = []
+        for i, (lay, w) in enumerate(zip(layouts, winds)):
+            s = float(w.speed_ms)
+            fields.append(WindField(ux=(out[i, 0] * s).astype(np.float32), uy=(out[i, 1] * s).astype(np.float32),
+                                    dx_m=lay.district_size_m / self.n, p=(out[i, 2] * s * s).astype(np.float32),
+                                    wind=w, model="surrogate", compute_ms=per_case_ms))
+        return fields

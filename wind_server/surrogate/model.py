@@ -1,0 +1,97 @@
+"""U-Net style convolutional encoder-decoder mapping geometry channels to (Ux, Uy, p) on the district grid.
+
+Input (B, C_in, N, N) float32 (``wind_server.geometry.CHANNELS``), output (B, 3, N, N) float32: the normalised
+fields (U_x / U_in, U_y / U_in, p / U_in^2, each divided by its training std), set to 0 in solid cells by the
+caller's mask (:meth:`UNet.forward` takes ``air`` (B, 1, N, N) and multiplies). N must be divisible by 2**depth.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+
+import torch
+from torch import nn
+
+
+@dataclass(frozen=True)
+class ModelConfig:
+    in_channels: int = 10
+    out_channels: int = 3
+    base_channels: int = 12
+    depth: int = 5               # number of 2x down-samplings
+    max_channels: int = 128
+    convs_per_level: int = 2
+    label_encoding: str = "onehot"  # "onehot": 5 label channels; "scaled": one channel label / 4
+
+
+def _block(c_in: int, c_out: int, n_conv: int) -> nn.Sequential:
+    layers: list[nn.Module] = []
+    for i in range(n_conv):
+        layers += [nn.Conv2d(c_in if i == 0 else c_out, c_out, 3, padding=1), nn.GELU()]
+    return nn.Sequential(*layers)
+
+
+class UNet(nn.Module):
+    """Encoder (conv blocks + 2x2 max-pool) and decoder (bilinear up-sampling + skip concat + conv block)."""
+
+    def __init__(self, cfg: ModelConfig) -> None:
+        super().__init__()
+        self.cfg = cfg
+        ch = [min(cfg.base_channels * 2 ** i, cfg.max_channels) for i in range(cfg.depth + 1)]
+        self.enc = nn.ModuleList()
+        c_prev = cfg.in_channels
+        for c in ch:
+            self.enc.append(_block(c_prev, c, cfg.convs_per_level))
+            c_prev = c
+        self.dec = nn.ModuleList()
+        for i in range(cfg.depth - 1, -1, -1):
+            self.dec.append(_block(c_prev + ch[i], ch[i], cfg.convs_per_level))
+            c_prev = ch[i]
+        self.head = nn.Conv2d(c_prev, cfg.out_channels, 1)
+        self.pool = nn.MaxPool2d(2)
+        self.up = nn.Upsample(scale_factor=2, mode="bilinear", align_corners=False)
+
+    def forward(self, x: torch.Tensor, air: torch.Tensor | None = None) -> torch.Tensor:
+        skips = []
+        h = x
+        for i, blk in enumerate(self.enc):
+            h = blk(h)
+            if i < self.cfg.depth:
+                skips.append(h)
+                h = self.pool(h)
+        for blk in self.dec:
+            h = blk(torch.cat([self.up(h), skips.pop()], dim=1))
+        out = self.head(h)
+        return out if air is None else out * air
+
+
+def count_parameters(model: nn.Module) -> int:
+    return sum(p.numel() for p in model.parameters())
+
+
+class SurrogateNet(nn.Module):
+    """:class:`UNet` with the input/output normalisation as buffers: takes raw geometry channels, returns
+    (B, 3, N, N) u_x/U_in, u_y/U_in, p/U_in^2, zero where ``air`` is 0."""
+
+    def __init__(self, cfg: ModelConfig) -> None:
+        super().__init__()
+        if cfg.label_encoding not in ("onehot", "scaled"):
+            raise ValueError(f"label_encoding must be 'onehot' or 'scaled', got {cfg.label_encoding!r}")
+        n_net = cfg.in_channels - 4 if cfg.label_encoding == "scaled" else cfg.in_channels
+        self.net = UNet(replace(cfg, in_channels=n_net))
+        self.register_buffer("in_mean", torch.zeros(cfg.in_channels))
+        self.register_buffer("in_std", torch.ones(cfg.in_channels))
+        self.register_buffer("out_std", torch.ones(cfg.out_channels))
+        self.register_buffer("_label_values", torch.arange(5, dtype=torch.float32) / 4.0, persistent=False)
+
+    def set_normalisation(self, in_mean: torch.Tensor, in_std: torch.Tensor, out_std: torch.Tensor) -> None:
+        self.in_mean.copy_(in_mean)
+        self.in_std.copy_(in_std)
+        self.out_std.copy_(out_std)
+
+    def forward(self, x: torch.Tensor, air: torch.Tensor) -> torch.Tensor:
+        xn = (x - self.in_mean.view(1, -1, 1, 1)) / self.in_std.view(1, -1, 1, 1)
+        if self.net.cfg.in_channels != x.shape[1]:  # scaled labels: sum_k k * onehot_k / 4
+            lab = (xn[:, :5] * self._label_values.view(1, 5, 1, 1)).sum(dim=1, keepdim=True)
+            xn = torch.cat([lab, xn[:, 5:]], dim=1)
+        return self.net(xn) * self.out_std.view(1, -1, 1, 1) * air

@@ -1,0 +1,243 @@
+"""Train the wind surrogate on the CPU, in resumable chunks.
+
+    flock /tmp/windsar-heavy.lock .venv/bin/python -m wind_server.surrogate.train [--epochs 60] [--loss rel_l2]
+    flock /tmp/windsar-heavy.lock .venv/bin/python -m wind_server.surrogate.train --resume      # next chunk
+
+Each call trains for at most ``--chunk-minutes`` (saving the resumable state every ``--save-minutes`` to
+``runs/wind_surrogate/state.pt``) and exports the best-validation model to ``checkpoints/wind_surrogate.pt``
+with its config, normalisation, split and metrics in ``checkpoints/wind_surrogate.json``. A fresh run loads the
+cases (store + case folders), splits them by layout (``data/wind_split.json``) and fixes the case list, so a
+resumed run trains on exactly the same data. One epoch = every training case under all 8 symmetries.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import time
+from dataclasses import asdict, dataclass, replace
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from wind_server.data.cases import Case
+from wind_server.data.dataset import build_tensors
+from wind_server.data.splits import SplitConfig, make_split, save_split
+from wind_server.data.store import load_all_cases
+from wind_server.geometry import CHANNELS, N_LABELS
+from wind_server.surrogate.losses import LOSSES, loss_fn, rel_l2_velocity
+from wind_server.surrogate.model import ModelConfig, SurrogateNet, count_parameters
+
+ROOT = Path(__file__).resolve().parents[2]
+DEFAULT_CKPT = ROOT / "checkpoints" / "wind_surrogate.pt"
+DEFAULT_STATE = ROOT / "runs" / "wind_surrogate" / "state.pt"
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    epochs: int = 60
+    batch_size: int = 8
+    lr: float = 2e-3
+    weight_decay: float = 1e-5
+    loss: str = "rel_l2"
+    p_weight: float = 0.25
+    seed: int = 0
+    threads: int = 1                  # measured: 2 threads 24 ms/sample on idle cores, but ~300 ms/sample beside the CFD generator (1: ~46)
+    chunk_minutes: float = 12.0
+    save_minutes: float = 3.0
+    max_train_cases: int = 0          # 0 = all (small values for tests)
+
+
+def _normalisation(x: torch.Tensor, y: torch.Tensor, air: torch.Tensor) -> tuple[torch.Tensor, ...]:
+    """Per-channel input mean/std (labels and cos/sin left as they are) and target std over air cells."""
+    c = x.shape[1]
+    mean, std = torch.zeros(c), torch.ones(c)
+    for k in range(c):
+        if k >= N_LABELS and CHANNELS[k] not in ("cos", "sin"):
+            mean[k], std[k] = x[:, k].mean(), x[:, k].std().clamp_min(1e-6)
+    m = air.expand_as(y).bool()
+    out_std = torch.stack([y[:, k][m[:, k]].std() for k in range(y.shape[1])])
+    return mean, std, out_std
+
+
+def evaluate(net: SurrogateNet, x: torch.Tensor, y: torch.Tensor, air: torch.Tensor, bs: int = 16) -> np.ndarray:
+    """(M,) per-sample velocity relative L2 over air cells."""
+    net.eval()
+    out = []
+    with torch.inference_mode():
+        for i in range(0, x.shape[0], bs):
+            out.append(rel_l2_velocity(net(x[i:i + bs], air[i:i + bs]), y[i:i + bs], air[i:i + bs]))
+    return torch.cat(out).numpy()
+
+
+def _select(cases: list[Case], names: list[str]) -> list[Case]:
+    by = {(c.name, c.wind.speed_ms): c for c in cases}
+    missing = [n for n in names if tuple(n) not in by]
+    if missing:
+        raise FileNotFoundError(f"resume: {len(missing)} training cases of the saved run are gone "
+                                f"(e.g. {missing[0]}); start a fresh run without --resume")
+    return [by[tuple(n)] for n in names]
+
+
+def export(net: SurrogateNet, mcfg: ModelConfig, tcfg: TrainConfig, meta: dict, path: Path) -> None:
+    """Write the model-only checkpoint (loadable with weights_only=True) and its JSON beside it."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    blob = {"format": "windsar-surrogate-v1", "model_config": asdict(mcfg), "state_dict": net.state_dict(),
+            "channels": list(CHANNELS)}
+    tmp = path.with_suffix(".tmp")
+    torch.save(blob, tmp)
+    tmp.replace(path)
+    info = {"model_config": asdict(mcfg), "train_config": asdict(tcfg), "channels": list(CHANNELS),
+            "normalisation": {"in_mean": net.in_mean.tolist(), "in_std": net.in_std.tolist(),
+                              "out_std": net.out_std.tolist(),
+                              "targets": "u_x/U_in, u_y/U_in, p/U_in^2 (Reynolds independence)"},
+            "parameters": count_parameters(net), **meta}
+    path.with_suffix(".json").write_text(json.dumps(info, indent=1))
+
+
+def train(tcfg: TrainConfig, mcfg: ModelConfig, resume: bool, ckpt: Path, state_path: Path,
+          dirs: list[Path] | None = None, more_epochs: int = 0) -> dict:
+    """Train (or resume) in one chunk of at most ``tcfg.chunk_minutes``. ``more_epochs`` (with ``resume``)
+    extends a run: a new one-cycle schedule at half the peak learning rate over that many further epochs."""
+    torch.set_num_threads(tcfg.threads)
+    t_start = time.time()
+    state = torch.load(state_path, weights_only=True) if resume else None
+    if resume and state is None:
+        raise FileNotFoundError(f"--resume: no state at {state_path}; start without --resume")
+    if state is not None:
+        tcfg = replace(TrainConfig(**json.loads(state["train_config"])), chunk_minutes=tcfg.chunk_minutes)
+        sched_start, sched_lr = int(state.get("sched_start", 0)), float(state.get("sched_lr", tcfg.lr))
+        if more_epochs > 0:
+            sched_start, sched_lr = int(state["epoch"]), 0.5 * tcfg.lr
+            tcfg = replace(tcfg, epochs=int(state["epoch"]) + more_epochs)
+        mcfg = ModelConfig(**json.loads(state["model_config"]))
+    else:
+        sched_start, sched_lr = 0, tcfg.lr
+    torch.manual_seed(tcfg.seed)
+    cases = load_all_cases(dirs)
+    if state is None:
+        split = make_split([c.layout_key for c in cases], [c.name for c in cases], SplitConfig())
+        if ckpt.resolve() == DEFAULT_CKPT.resolve():  # the official split goes with the shipped model only
+            save_split(split)
+        parts = {p: [c for c in cases if c.name in set(split[p]["cases"])] for p in ("train", "val", "test")}
+        if tcfg.max_train_cases:
+            parts["train"], parts["val"] = parts["train"][:tcfg.max_train_cases], parts["val"][:2]
+        names = {p: [[c.name, c.wind.speed_ms] for c in v] for p, v in parts.items()}
+    else:
+        names = json.loads(state["names"])
+        parts = {p: _select(cases, names[p]) for p in ("train", "val")}
+    if not parts["train"] or not parts["val"]:
+        raise ValueError(f"need training and validation layouts, got {len(parts['train'])} / {len(parts['val'])}")
+    xtr, ytr, atr = build_tensors(parts["train"])
+    xva, yva, ava = build_tensors(parts["val"])
+    net = SurrogateNet(mcfg)
+    if state is None:
+        net.set_normalisation(*_normalisation(xtr, ytr, atr))
+    net = net.to(memory_format=torch.channels_last)
+    opt = torch.optim.AdamW(net.parameters(), lr=tcfg.lr, weight_decay=tcfg.weight_decay)
+    steps_per_epoch = math.ceil(xtr.shape[0] / tcfg.batch_size)
+    total = (tcfg.epochs - sched_start) * steps_per_epoch
+    sched = torch.optim.lr_scheduler.OneCycleLR(opt, max_lr=sched_lr, total_steps=total,
+                                                pct_start=0.1 if sched_start == 0 else 0.05)
+    hist: list = []
+    epoch, best, train_s = 0, float("inf"), 0.0
+    if state is not None:
+        net.load_state_dict(state["model"])
+        opt.load_state_dict(state["optimizer"])
+        if more_epochs <= 0:
+            sched.load_state_dict(state["scheduler"])
+        epoch, best, train_s = int(state["epoch"]), float(state["best_val"]), float(state["train_s"])
+        hist = json.loads(state["history"])
+    best_sd = state["best_model"] if state is not None else None
+
+    def save_state() -> None:
+        state_path.parent.mkdir(parents=True, exist_ok=True)
+        blob = {"model": net.state_dict(), "optimizer": opt.state_dict(), "scheduler": sched.state_dict(),
+                "epoch": epoch, "best_val": best, "train_s": train_s, "best_model": best_sd,
+                "sched_start": sched_start, "sched_lr": sched_lr,
+                "train_config": json.dumps(asdict(tcfg)), "model_config": json.dumps(asdict(mcfg)),
+                "names": json.dumps(names), "history": json.dumps(hist)}
+        tmp = state_path.with_suffix(".tmp")
+        torch.save(blob, tmp)
+        tmp.replace(state_path)
+
+    from tqdm import tqdm
+    rng = np.random.default_rng(tcfg.seed + epoch)
+    last_save = time.time()
+    bar = tqdm(total=tcfg.epochs, initial=epoch, desc=f"train ({tcfg.loss})", unit="epoch")
+    while epoch < tcfg.epochs and time.time() - t_start < 60 * tcfg.chunk_minutes:
+        t0 = time.time()
+        net.train()
+        perm = rng.permutation(xtr.shape[0])
+        losses = []
+        for i in range(0, len(perm), tcfg.batch_size):
+            j = torch.from_numpy(perm[i:i + tcfg.batch_size])
+            xb = xtr[j].contiguous(memory_format=torch.channels_last)
+            loss = loss_fn(tcfg.loss, net(xb, atr[j]), ytr[j], atr[j], net.out_std, tcfg.p_weight)
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            opt.step()
+            sched.step()
+            losses.append(float(loss.detach()))
+        val = evaluate(net, xva, yva, ava)
+        epoch += 1
+        train_s += time.time() - t0
+        hist.append({"epoch": epoch, "loss": float(np.mean(losses)), "val_rel_l2": float(val.mean()),
+                     "train_s": round(train_s, 1)})
+        if val.mean() < best:
+            best = float(val.mean())
+            best_sd = {k: v.clone() for k, v in net.state_dict().items()}
+        bar.update(1)
+        bar.set_postfix(loss=f"{np.mean(losses):.4f}", val=f"{val.mean():.4f}", best=f"{best:.4f}")
+        if time.time() - last_save > 60 * tcfg.save_minutes:
+            save_state()
+            last_save = time.time()
+    bar.close()
+    save_state()
+    export_net = SurrogateNet(mcfg)
+    export_net.load_state_dict(best_sd if best_sd is not None else net.state_dict())
+    meta = {"epochs_done": epoch, "train_seconds": round(train_s, 1), "best_val_rel_l2": best,
+            "finished": epoch >= tcfg.epochs, "history": hist,
+            "data": {p: len(v) for p, v in names.items()},
+            "layouts": {p: len({c.layout_key for c in parts[p]}) for p in parts},
+            "split_file": "data/wind_split.json", "samples_per_epoch": int(xtr.shape[0]),
+            "augmentation": "8 dihedral symmetries of the square per case", "cases": names}
+    export(export_net, mcfg, tcfg, meta, ckpt)
+    return {"epochs_done": epoch, "best_val_rel_l2": best, "train_seconds": round(train_s, 1),
+            "finished": epoch >= tcfg.epochs, "checkpoint": str(ckpt)}
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m wind_server.surrogate.train", description=__doc__.split("\n")[0])
+    d, m = TrainConfig(), ModelConfig()
+    ap.add_argument("--resume", action="store_true", help="continue the run saved in --state")
+    ap.add_argument("--epochs", type=int, default=d.epochs)
+    ap.add_argument("--more-epochs", type=int, default=0,
+                    help="with --resume: extend a run by this many epochs (new one-cycle schedule, half peak lr)")
+    ap.add_argument("--loss", choices=LOSSES, default=d.loss)
+    ap.add_argument("--lr", type=float, default=d.lr)
+    ap.add_argument("--batch-size", type=int, default=d.batch_size)
+    ap.add_argument("--threads", type=int, default=d.threads)
+    ap.add_argument("--chunk-minutes", type=float, default=d.chunk_minutes)
+    ap.add_argument("--base-channels", type=int, default=m.base_channels)
+    ap.add_argument("--depth", type=int, default=m.depth)
+    ap.add_argument("--label-encoding", choices=["onehot", "scaled"], default=m.label_encoding)
+    ap.add_argument("--max-train-cases", type=int, default=0)
+    ap.add_argument("--checkpoint", type=Path, default=DEFAULT_CKPT)
+    ap.add_argument("--state", type=Path, default=DEFAULT_STATE)
+    ap.add_argument("--dirs", nargs="*", type=Path, default=None, help="case folders (default: shared + generated)")
+    a = ap.parse_args(argv)
+    tcfg = TrainConfig(epochs=a.epochs, batch_size=a.batch_size, lr=a.lr, loss=a.loss, threads=a.threads,
+                       chunk_minutes=a.chunk_minutes, max_train_cases=a.max_train_cases)
+    mcfg = ModelConfig(base_channels=a.base_channels, depth=a.depth, label_encoding=a.label_encoding)
+    if a.more_epochs and not a.resume:
+        ap.error("--more-epochs extends a saved run: use it with --resume")
+    print(json.dumps(train(tcfg, mcfg, a.resume, a.checkpoint, a.state, a.dirs, a.more_epochs)))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
