@@ -145,19 +145,23 @@ class PaperLSTMPolicy(RNNModel):
         return _OnnxPaperLSTM(self, verbose)
 
 
+def _copy_export_parts(wrapper: nn.Module, model: "PaperLSTMPolicy") -> None:
+    """Give an export wrapper its own copies of the policy's normaliser, trunk, LSTM, head and the
+    deterministic output (the action mean)."""
+    wrapper.obs_normalizer = copy.deepcopy(model.obs_normalizer)
+    wrapper.trunk = copy.deepcopy(model.trunk)
+    wrapper.rnn = copy.deepcopy(model.rnn.rnn)
+    wrapper.head = copy.deepcopy(model.mlp)
+    wrapper.deterministic_output = (model.distribution.as_deterministic_output_module()
+                                    if model.distribution is not None else nn.Identity())
+
+
 class _JitPaperLSTM(nn.Module):
     """TorchScript-friendly copy: one step, internal (h, c) of batch 1, ``reset()``."""
 
     def __init__(self, model: PaperLSTMPolicy) -> None:
         super().__init__()
-        self.obs_normalizer = copy.deepcopy(model.obs_normalizer)
-        self.trunk = copy.deepcopy(model.trunk)
-        self.rnn = copy.deepcopy(model.rnn.rnn)
-        self.head = copy.deepcopy(model.mlp)
-        if model.distribution is not None:
-            self.deterministic_output = model.distribution.as_deterministic_output_module()
-        else:
-            self.deterministic_output = nn.Identity()
+        _copy_export_parts(self, model)
         self.register_buffer("hidden_state", torch.zeros(self.rnn.num_layers, 1, self.rnn.hidden_size))
         self.register_buffer("cell_state", torch.zeros(self.rnn.num_layers, 1, self.rnn.hidden_size))
 
@@ -182,14 +186,7 @@ class _OnnxPaperLSTM(nn.Module):
     def __init__(self, model: PaperLSTMPolicy, verbose: bool) -> None:
         super().__init__()
         self.verbose = verbose
-        self.obs_normalizer = copy.deepcopy(model.obs_normalizer)
-        self.trunk = copy.deepcopy(model.trunk)
-        self.rnn = copy.deepcopy(model.rnn.rnn)
-        self.head = copy.deepcopy(model.mlp)
-        if model.distribution is not None:
-            self.deterministic_output = model.distribution.as_deterministic_output_module()
-        else:
-            self.deterministic_output = nn.Identity()
+        _copy_export_parts(self, model)
         self.input_size = model.obs_dim
         self.hidden_size = self.rnn.hidden_size
         self.num_layers = self.rnn.num_layers
