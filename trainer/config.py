@@ -27,6 +27,7 @@ class ModelConfig:
     obs_normalization: bool = True
     box_start: int = 0          # index of the first of the 72 box-vertex values in the 87-value observation
     init_std: float = 0.6       # initial Gaussian std of the (normalised, [-1, 1]) velocity command
+    box_features: bool = True   # add trainer.model.box_geometry (explicit wall distance/direction) to the trunk
 
 
 @dataclass(frozen=True)
@@ -80,6 +81,30 @@ class WindConfig:
 
 
 @dataclass(frozen=True)
+class ImitationConfig:
+    """DAgger warm start (trainer/imitation.py): the first ``iterations`` training iterations imitate the planning
+    expert (trainer/expert.py) instead of running PPO; the curriculum advances on the STUDENT's episodes.
+
+    Each episode is flown by the expert with probability ``beta`` (linear from ``beta_start`` to ``beta_end``
+    over ``beta_decay_iterations``), otherwise by the student (its mean action + N(0, ``action_noise``));
+    every visited state is labelled with the expert's action. Loss: MSE of the action mean (and of the critic's
+    value against GAE returns, so that PPO starts from a fitted critic). 0 iterations = pure PPO (the paper).
+    Why and how it was measured: docs/TRAINING.md."""
+
+    iterations: int = 1500
+    num_learning_epochs: int = 3
+    learning_rate: float = 1e-3
+    beta_start: float = 0.5
+    beta_end: float = 0.1
+    beta_decay_iterations: int = 150
+    action_noise: float = 0.1
+    value_loss_coef: float = 0.5
+    near_weight: float = 4.0          # action-loss weight 1 + near_weight * exp(-wall distance / 15 m)
+    std_after: float = 0.25           # the policy's Gaussian std when PPO takes over
+    expert_cell_m: float = 4.0        # ExpertConfig.cell_m (the rest of ExpertConfig keeps its defaults)
+
+
+@dataclass(frozen=True)
 class TrainConfig:
     """Everything a training run needs; saved as ``<checkpoint>.json``."""
 
@@ -93,6 +118,7 @@ class TrainConfig:
     ppo: PPOConfig = field(default_factory=PPOConfig)
     curriculum: CurriculumConfig = field(default_factory=CurriculumConfig)
     wind: WindConfig = field(default_factory=WindConfig)
+    imitation: ImitationConfig = field(default_factory=ImitationConfig)
     sim_overrides: dict[str, Any] = field(default_factory=dict)   # extra SimConfig fields (e.g. max_episode_s)
     torch_threads: int = 1
 
@@ -122,6 +148,7 @@ class TrainConfig:
             "rnn_num_layers": 1,
             "box_start": m.box_start,
             "conv_channels": m.conv_channels,
+            "box_features": m.box_features,
         }
         actor = dict(common, distribution_cfg={"class_name": "GaussianDistribution", "init_std": m.init_std,
                                                "std_type": "scalar", "std_range": [0.05, 2.0]})
@@ -168,6 +195,7 @@ _NESTED: dict[tuple[str, str], type] = {
     ("TrainConfig", "ppo"): PPOConfig,
     ("TrainConfig", "curriculum"): CurriculumConfig,
     ("TrainConfig", "wind"): WindConfig,
+    ("TrainConfig", "imitation"): ImitationConfig,
 }
 
 
@@ -184,6 +212,7 @@ def quick_config(run_dir: str = "runs/quick") -> TrainConfig:
                                     min_iterations_per_phase=5, lr_max=1e-3, lr_min=1e-4,
                                     lr_cycle_iterations=20),
         wind=WindConfig(model="analytic"),
+        imitation=ImitationConfig(iterations=80, beta_decay_iterations=40),
     )
 
 

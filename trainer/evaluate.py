@@ -63,6 +63,21 @@ def load_actor(checkpoint: str | Path, obs: Any) -> tuple[PaperLSTMPolicy, Train
     return actor, cfg
 
 
+class ExpertPilot:
+    """The planning expert behind the actor interface ``run_mode`` uses (``pilot(obs)``, ``pilot.reset(dones)``)."""
+
+    def __init__(self, env: Any) -> None:
+        from trainer.expert import PlanningExpert
+
+        self.expert = PlanningExpert(env.core)
+
+    def __call__(self, obs: Any) -> torch.Tensor:
+        return torch.as_tensor(self.expert.actions())
+
+    def reset(self, dones: Any = None) -> None:
+        pass
+
+
 def split_episodes(n: int, modes: tuple[str, ...]) -> dict[str, int]:
     """Episodes per wind mode following the cycle's ratio (largest remainder), summing to ``n``."""
     c = Counter(modes)
@@ -154,6 +169,8 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     ap.add_argument("--num-envs", type=int, default=25, help="vectorised envs (episodes are split over them)")
     ap.add_argument("--plots", type=int, default=6, help="trajectory PNGs to write")
     ap.add_argument("--wind-endpoint", default=DEFAULT_ENDPOINT)
+    ap.add_argument("--pilot", choices=("policy", "expert"), default="policy",
+                    help="expert: fly the privileged planning pilot (trainer/expert.py) as a reference instead")
     ap.add_argument("--max-episode-s", type=float, default=None, help="time limit (default: the training one)")
     return ap.parse_args(argv)
 
@@ -162,7 +179,7 @@ def evaluate(args: argparse.Namespace) -> dict[str, Any]:
     torch.set_num_threads(1)
     if args.episodes < 1:
         raise ValueError(f"--episodes must be >= 1, got {args.episodes}")
-    if not Path(args.checkpoint).is_file():
+    if args.pilot == "policy" and not Path(args.checkpoint).is_file():
         raise FileNotFoundError(f"checkpoint {args.checkpoint} not found; train one (python -m trainer.train) or "
                                 "pass --checkpoint")
     for f, name in ((args.layout, "--layout"), (args.wind_field, "--wind-field")):
@@ -204,7 +221,10 @@ def evaluate(args: argparse.Namespace) -> dict[str, Any]:
                 sim_cfg = dataclasses.replace(sim_cfg, task=sim_task(task, args.max_episode_s))
             env = make_env(sim_cfg, wind=wind)
             try:
-                actor, cfg = load_actor(args.checkpoint, env.get_observations())
+                if args.pilot == "expert":
+                    actor = ExpertPilot(env)
+                else:
+                    actor, cfg = load_actor(args.checkpoint, env.get_observations())
                 max_steps = (n_ep // n_env + 2) * int(env.max_episode_length) + 10
                 budget = max(0, (args.plots * n_ep + args.episodes - 1) // args.episodes)
                 recs, tr = run_mode(actor, env, n_ep, budget, max_steps, bar)
@@ -225,7 +245,7 @@ def evaluate(args: argparse.Namespace) -> dict[str, Any]:
         path = np.asarray(t["path"])
         trajectory_plot(out / f"eval_traj_{k:02d}.png", t["buildings"], t["size"], [path], [t["outcome"]],
                         [t["target"]], t["ux"], t["uy"],
-                        title=f"{Path(args.checkpoint).name}: episode {k}, wind {t['wind_mode']} ({args.wind}), "
+                        title=f"{Path(args.checkpoint).name if args.pilot == 'policy' else 'expert'}: episode {k}, wind {t['wind_mode']} ({args.wind}), "
                               f"{t['outcome']}, {len(path) * 0.2:.0f} s")
     by_mode = {m: summarize([r for r in records if r["wind_mode"] == m]) for m in plan}
     save_json_atomic(out / "eval.json", {

@@ -44,6 +44,32 @@ BOX_DIM = N_BOXES * N_VERTICES * 3  # 72
 OBS_DIM = 87
 
 
+N_BOX_FEATURES = 6
+VEL_START = 75          # sim_server/observation.py: drone ground velocity / 13.4 m/s
+BOX_SCALE_M = 100.0     # sim_server/observation.py: box vertices / 100 m
+
+
+def box_geometry(raw: torch.Tensor, box_start: int = 0) -> torch.Tensor:
+    """(B, 3 x 6) hand-computed obstacle features of the 3 boxes from the RAW observation (B, 87).
+
+    Per box (vertices relative to the drone, / 100 m): the nearest point of its footprint q = clamp(0, [min,
+    max]) per axis, its distance d (m); features: present (0/1), q_x / d, q_y / d (unit direction to the wall),
+    exp(-d / 10 m), exp(-d / 40 m), and the closing speed v . q / d (/ 13.4 m/s). Zero for a missing box.
+    Why: the normalised vertex coordinates span +-3 (buildings up to 300 m away), so the few metres that decide
+    a collision are a tiny input change; these features make proximity explicit (docs/TRAINING.md)."""
+    n_box, n_vert, scale_m, vel0 = 3, 8, 100.0, 75     # N_BOXES, N_VERTICES, BOX_SCALE_M, VEL_START (TorchScript)
+    v = raw[:, box_start:box_start + n_box * n_vert * 3].reshape(-1, n_box, n_vert, 3)
+    present = (v.abs().sum(dim=(2, 3)) > 0).to(raw.dtype)                       # (B, 3)
+    lo, hi = v[..., :2].amin(dim=2), v[..., :2].amax(dim=2)                     # (B, 3, 2)
+    q = torch.minimum(torch.maximum(torch.zeros_like(lo), lo), hi) * scale_m       # metres
+    d = torch.sqrt((q * q).sum(dim=-1) + 1e-4)                                  # (B, 3) m
+    u = q / d.unsqueeze(-1)
+    vel = raw[:, vel0:vel0 + 2].unsqueeze(1)                                    # (B, 1, 2) / top speed
+    closing = (vel * u).sum(dim=-1)
+    f = torch.stack([present, u[..., 0], u[..., 1], torch.exp(-d / 10.0), torch.exp(-d / 40.0), closing], -1)
+    return (f * present.unsqueeze(-1)).flatten(1)
+
+
 def _activation(name: str) -> nn.Module:
     table = {"elu": nn.ELU, "relu": nn.ReLU, "tanh": nn.Tanh, "silu": nn.SiLU}
     if name not in table:
@@ -59,7 +85,7 @@ class BoxTrunk(nn.Module):
     """
 
     def __init__(self, obs_dim: int, box_start: int, conv_channels: int, hidden_dims: tuple[int, ...],
-                 activation: str) -> None:
+                 activation: str, box_features: bool = True) -> None:
         super().__init__()
         if box_start < 0 or box_start + BOX_DIM > obs_dim:
             raise ValueError(f"box block [{box_start}, {box_start + BOX_DIM}) does not fit in obs_dim={obs_dim}")
@@ -75,14 +101,16 @@ class BoxTrunk(nn.Module):
         self.act_conv1 = _activation(activation)
         self.act_conv2 = _activation(activation)
         layers: list[nn.Module] = []
-        in_dim = obs_dim - BOX_DIM + N_BOXES * conv_channels
+        self.box_features = box_features
+        in_dim = obs_dim - BOX_DIM + N_BOXES * conv_channels + (N_BOXES * N_BOX_FEATURES if box_features else 0)
         for h in hidden_dims:
             layers += [nn.Linear(in_dim, h), _activation(activation)]
             in_dim = h
         self.hidden = nn.Sequential(*layers)
         self.out_dim = in_dim
 
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
+    def forward(self, x: torch.Tensor, raw: torch.Tensor) -> torch.Tensor:
+        """``x`` the normalised observation, ``raw`` the same before normalisation (for the box geometry)."""
         lead: list[int] = list(x.shape[:-1])
         flat = x.reshape(-1, self.obs_dim)
         s, e = self.box_start, self.box_end
@@ -90,7 +118,10 @@ class BoxTrunk(nn.Module):
         z = self.act_conv1(self.conv1(boxes))  # [B, C, 3 boxes]
         z = self.act_conv2(self.conv2(z))  # [B, C, 3 boxes]
         rest = torch.cat([flat[:, :s], flat[:, e:]], dim=-1)
-        h = self.hidden(torch.cat([z.flatten(1), rest], dim=-1))
+        parts = [z.flatten(1), rest]
+        if self.box_features:
+            parts.append(box_geometry(raw.reshape(-1, self.obs_dim), s))
+        h = self.hidden(torch.cat(parts, dim=-1))
         return h.reshape(lead + [self.out_dim])
 
 
@@ -117,12 +148,13 @@ class PaperLSTMPolicy(RNNModel):
         rnn_num_layers: int = 1,
         box_start: int = 0,
         conv_channels: int = 32,
+        box_features: bool = True,
     ) -> None:
         if rnn_type != "lstm":
             raise ValueError(f"PaperLSTMPolicy needs rnn_type='lstm' (got {rnn_type!r}); the paper uses one LSTM")
         super().__init__(obs, obs_groups, obs_set, output_dim, hidden_dims, activation, obs_normalization,
                          distribution_cfg, rnn_type, rnn_hidden_dim, rnn_num_layers)
-        self.trunk = BoxTrunk(self.obs_dim, box_start, conv_channels, tuple(hidden_dims), activation)
+        self.trunk = BoxTrunk(self.obs_dim, box_start, conv_channels, tuple(hidden_dims), activation, box_features)
         self.rnn = RNN(self.trunk.out_dim, rnn_hidden_dim, rnn_num_layers, "lstm")
         out_dim = self.distribution.input_dim if self.distribution is not None else output_dim
         self.mlp = nn.Sequential(nn.Linear(rnn_hidden_dim, out_dim))
@@ -134,8 +166,8 @@ class PaperLSTMPolicy(RNNModel):
     def get_latent(self, obs: TensorDict, masks: torch.Tensor | None = None,
                    hidden_state: HiddenState = None) -> torch.Tensor:
         """Concat + normalise the groups, run the trunk, then the LSTM (rollout ``[B]`` or update ``[T, n]``)."""
-        x = MLPModel.get_latent(self, obs)
-        x = self.trunk(x)
+        raw = torch.cat([obs[g] for g in self.obs_groups], dim=-1)
+        x = self.trunk(self.obs_normalizer(raw), raw)
         return self.rnn(x, masks, hidden_state).squeeze(0)
 
     def as_jit(self) -> nn.Module:
@@ -166,7 +198,7 @@ class _JitPaperLSTM(nn.Module):
         self.register_buffer("cell_state", torch.zeros(self.rnn.num_layers, 1, self.rnn.hidden_size))
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        x = self.trunk(self.obs_normalizer(x))
+        x = self.trunk(self.obs_normalizer(x), x)
         x, (h, c) = self.rnn(x.unsqueeze(0), (self.hidden_state, self.cell_state))
         self.hidden_state[:] = h
         self.cell_state[:] = c
@@ -193,7 +225,7 @@ class _OnnxPaperLSTM(nn.Module):
 
     def forward(self, obs: torch.Tensor, h_in: torch.Tensor, c_in: torch.Tensor
                 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-        x = self.trunk(self.obs_normalizer(obs))
+        x = self.trunk(self.obs_normalizer(obs), obs)
         x, (h, c) = self.rnn(x.unsqueeze(0), (h_in, c_in))
         return self.deterministic_output(self.head(x.squeeze(0))), h, c
 

@@ -27,7 +27,9 @@ class OutcomeCounter:
     def success(self) -> int:
         return self.counts["success"]
 
-    def add(self, dones: torch.Tensor, extras: dict[str, Any]) -> None:
+    def add(self, dones: torch.Tensor, extras: dict[str, Any], mask: torch.Tensor | None = None) -> None:
+        """Count the episodes that ended this step; ``mask`` (one bool per ended episode, in env order) keeps
+        only some of them (e.g. the student-flown ones during imitation)."""
         log = extras.get("log")
         if not log or OUTCOME_KEYS["success"] not in log:
             n_done = int((dones > 0).sum())
@@ -36,10 +38,13 @@ class OutcomeCounter:
                                    "the sim's VecEnv must log per-episode outcomes (sim_server/vec_env.py)")
             return
         succ = torch.as_tensor(log[OUTCOME_KEYS["success"]]).reshape(-1)
-        self.episodes += int(succ.numel())
+        keep = torch.ones(succ.numel(), dtype=torch.bool) if mask is None else torch.as_tensor(mask).reshape(-1)
+        if keep.numel() != succ.numel():
+            raise ValueError(f"mask has {keep.numel()} entries for {succ.numel()} ended episodes")
+        self.episodes += int(keep.sum())
         for k, key in OUTCOME_KEYS.items():
             if key in log:
-                self.counts[k] += int(torch.as_tensor(log[key]).reshape(-1).round().sum())
+                self.counts[k] += int(torch.as_tensor(log[key]).reshape(-1)[keep].round().sum())
 
     def rates(self) -> dict[str, float]:
         n = self.episodes

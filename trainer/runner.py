@@ -76,6 +76,8 @@ class CurriculumRunner(OnPolicyRunner):
         self.outcomes = OutcomeCounter()
         self.last_metrics: dict[str, float] = {}
         self._writer_ready = False
+        self.dagger: Any = None
+        self._handed_over = False
 
     # ---- checkpoints -----------------------------------------------------------------------------------------
     def checkpoint_infos(self) -> dict[str, Any]:
@@ -101,6 +103,37 @@ class CurriculumRunner(OnPolicyRunner):
         if infos and "curriculum" in infos:
             self.curriculum.load_state_dict(infos["curriculum"])
         return infos
+
+    # ---- one iteration: DAgger (the first ``imitation.iterations``) or PPO ------------------------------------
+    def _iterate(self, obs: Any, it: int) -> tuple[Any, float, float, dict[str, float]]:
+        """Rollout + update of iteration ``it``; returns (obs, collect_s, learn_s, loss dict)."""
+        cfg = self.train_config
+        if it < cfg.imitation.iterations:
+            if self.dagger is None:
+                from trainer.imitation import DaggerLearner
+
+                self.dagger = DaggerLearner(self.env, self.alg, cfg, seed=cfg.seed + it)
+            return self.dagger.iteration(obs, it, self.outcomes, self.logger)
+        if it == cfg.imitation.iterations and cfg.imitation.iterations > 0 and not self._handed_over:
+            from trainer.imitation import DaggerLearner
+
+            DaggerLearner.hand_over_std(self.alg, cfg.imitation.std_after)
+            self._handed_over = True
+        t0 = time.time()
+        with torch.inference_mode():
+            for _ in range(cfg.num_steps_per_env):
+                actions = self.alg.act(obs)
+                obs, rewards, dones, extras = self.env.step(actions.to(self.env.device))
+                check_nan(obs, rewards, dones)
+                obs, rewards, dones = obs.to(self.device), rewards.to(self.device), dones.to(self.device)
+                self.alg.process_env_step(obs, rewards, dones, extras)
+                self.logger.process_env_step(rewards, dones, extras, None)
+                self.outcomes.add(dones, extras)
+            collect_s = time.time() - t0
+            t1 = time.time()
+            self.alg.compute_returns(obs)
+        loss = self.alg.update()
+        return obs, collect_s, time.time() - t1, loss
 
     # ---- the loop --------------------------------------------------------------------------------------------
     def train(self, num_iterations: int, stop: StopRequested | None = None, progress: bool = True,
@@ -132,20 +165,7 @@ class CurriculumRunner(OnPolicyRunner):
                 wait0 = self.wind_wait_s()
                 self.outcomes.reset()
                 t0 = time.time()
-                with torch.inference_mode():
-                    for _ in range(cfg.num_steps_per_env):
-                        actions = self.alg.act(obs)
-                        obs, rewards, dones, extras = self.env.step(actions.to(self.env.device))
-                        check_nan(obs, rewards, dones)
-                        obs, rewards, dones = obs.to(self.device), rewards.to(self.device), dones.to(self.device)
-                        self.alg.process_env_step(obs, rewards, dones, extras)
-                        self.logger.process_env_step(rewards, dones, extras, None)
-                        self.outcomes.add(dones, extras)
-                    collect_s = time.time() - t0
-                    t1 = time.time()
-                    self.alg.compute_returns(obs)
-                loss = self.alg.update()
-                learn_s = time.time() - t1
+                obs, collect_s, learn_s, loss = self._iterate(obs, it)
                 wait_s = self.wind_wait_s() - wait0
                 self.current_learning_iteration = it + 1
                 phase = self.curriculum.phase

@@ -54,6 +54,8 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     ap.add_argument("--steps-per-env", type=int, default=None)
     ap.add_argument("--seed", type=int, default=None)
     ap.add_argument("--start-phase", type=int, choices=(1, 2, 3, 4), default=None)
+    ap.add_argument("--imitation-iterations", type=int, default=None,
+                    help="DAgger warm-start iterations before PPO (new runs; 0 = pure PPO as in the paper)")
     ap.add_argument("--export", action="store_true", help=f"copy the final checkpoint to {POLICY_PATH}")
     ap.add_argument("--no-progress", action="store_true", help="no tqdm bar (logs only)")
     return ap.parse_args(argv)
@@ -89,6 +91,8 @@ def resolve_config(args: argparse.Namespace) -> tuple[TrainConfig, Path, Path | 
     if args.no_start_server:
         wind = dataclasses.replace(wind, start_server=False)
     changes["wind"] = wind
+    if args.imitation_iterations is not None:
+        changes["imitation"] = dataclasses.replace(cfg.imitation, iterations=args.imitation_iterations)
     if args.start_phase is not None and resume_path is None:
         changes["curriculum"] = dataclasses.replace(cfg.curriculum, start_phase=args.start_phase)
     return cfg.replace(**changes), run_dir, resume_path

@@ -2,13 +2,15 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 import torch
 from tensordict import TensorDict
 
 from trainer.config import TrainConfig
-from trainer.model import OBS_DIM, PaperLSTMPolicy
+from trainer.model import N_BOX_FEATURES, box_geometry, OBS_DIM, PaperLSTMPolicy
 
 torch.set_num_threads(1)
 H = TrainConfig().model.rnn_hidden_dim
@@ -44,7 +46,7 @@ def test_shapes_and_parameter_count() -> None:
     sampled = m(_obs(8), stochastic_output=True)
     assert sampled.shape == (8, 3)
     assert m.get_hidden_state()[0].shape == (1, 8, H)
-    assert m.trunk.hidden[0].in_features == 87 - 72 + 3 * 32
+    assert m.trunk.hidden[0].in_features == 87 - 72 + 3 * 32 + 3 * N_BOX_FEATURES
     rsl, _, critic_cfg = _cfgs()
     c = PaperLSTMPolicy(_obs(8), rsl["obs_groups"], "critic", 1, **critic_cfg)
     assert c(_obs(8)).shape == (8, 1)
@@ -146,3 +148,23 @@ def test_onnx_wrapper_and_export_match_eager(tmp_path) -> None:
         for t in range(5):
             a, h, c = wrapper(seq[t], h, c)
             torch.testing.assert_close(a, m(TensorDict({"policy": seq[t]}, batch_size=[1])), atol=1e-5, rtol=1e-5)
+
+
+def test_box_geometry_hand_computed() -> None:
+    """Box 0: footprint x in [10, 30] m, y in [-5, 5] m, z in [0, 100] m relative to the drone, flying +x at
+    top speed: nearest point (10, 0) m, d = 10 m, direction (1, 0), exp(-1), exp(-1/4), closing speed 1.
+    Box 1 sits behind-left: x in [-40, -20], y in [20, 60]: q = (-20, 20), d = 28.28 m. Box 2 is missing."""
+    raw = torch.zeros(1, OBS_DIM)
+    verts = raw[0, :72].view(3, 8, 3)
+    for k in range(8):
+        verts[0, k] = torch.tensor([30.0 if k & 1 else 10.0, 5.0 if k & 2 else -5.0, 100.0 if k & 4 else 0.0])
+        verts[1, k] = torch.tensor([-20.0 if k & 1 else -40.0, 60.0 if k & 2 else 20.0, 100.0 if k & 4 else 0.0])
+    raw[0, :72] = verts.reshape(-1) / 100.0
+    raw[0, 75] = 1.0
+    f = box_geometry(raw).view(3, N_BOX_FEATURES)
+    d1 = math.hypot(20.0, 20.0)
+    expect = torch.tensor([
+        [1.0, 1.0, 0.0, math.exp(-1.0), math.exp(-0.25), 1.0],
+        [1.0, -20.0 / d1, 20.0 / d1, math.exp(-d1 / 10), math.exp(-d1 / 40), -20.0 / d1],
+        [0.0] * 6])
+    assert torch.allclose(f, expect, atol=1e-4)

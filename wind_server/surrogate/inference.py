@@ -51,7 +51,7 @@ class Surrogate:
             raise ValueError(f"{path}: not a windsar-surrogate-v1 checkpoint")
         if list(blob["channels"]) != list(CHANNELS):
             raise ValueError(f"{path}: input channels {blob['channels']} differ from this code's {CHANNELS}; retrain")
-        net = SurrogateNet(ModelConfig(**blob["model_config"]))
+        net = SurrogateNet(ModelConfig.from_json_dict(blob["model_config"]))
         net.load_state_dict(blob["state_dict"])
         return Surrogate(net, source=str(path))
 

@@ -22,12 +22,28 @@ class ModelConfig:
     max_channels: int = 128
     convs_per_level: int = 2
     label_encoding: str = "onehot"  # "onehot": 5 label channels; "scaled": one channel label / 4
+    norm: str = "group"          # "group": GroupNorm(4) after every conv; "none": plain conv + GELU (v0.1 model)
+
+    @staticmethod
+    def from_json_dict(d: dict) -> "ModelConfig":
+        """From a checkpoint's ``model_config``; checkpoints written before ``norm`` existed had none."""
+        return ModelConfig(**{"norm": "none", **d})
 
 
-def _block(c_in: int, c_out: int, n_conv: int) -> nn.Sequential:
+NORMS = ("group", "none")
+
+
+def _block(c_in: int, c_out: int, n_conv: int, norm: str = "group") -> nn.Sequential:
+    """``n_conv`` x (3x3 conv [+ GroupNorm(4)] + GELU). Measured on 8 cases, 300 full-batch Adam steps: velocity
+    relative L2 0.13 with GroupNorm against 0.68 without (the plain stack trains very slowly)."""
+    if norm not in NORMS:
+        raise ValueError(f"ModelConfig.norm must be one of {NORMS}, got {norm!r}")
     layers: list[nn.Module] = []
     for i in range(n_conv):
-        layers += [nn.Conv2d(c_in if i == 0 else c_out, c_out, 3, padding=1), nn.GELU()]
+        layers.append(nn.Conv2d(c_in if i == 0 else c_out, c_out, 3, padding=1))
+        if norm == "group":
+            layers.append(nn.GroupNorm(4 if c_out % 4 == 0 else 1, c_out))
+        layers.append(nn.GELU())
     return nn.Sequential(*layers)
 
 
@@ -41,11 +57,11 @@ class UNet(nn.Module):
         self.enc = nn.ModuleList()
         c_prev = cfg.in_channels
         for c in ch:
-            self.enc.append(_block(c_prev, c, cfg.convs_per_level))
+            self.enc.append(_block(c_prev, c, cfg.convs_per_level, cfg.norm))
             c_prev = c
         self.dec = nn.ModuleList()
         for i in range(cfg.depth - 1, -1, -1):
-            self.dec.append(_block(c_prev + ch[i], ch[i], cfg.convs_per_level))
+            self.dec.append(_block(c_prev + ch[i], ch[i], cfg.convs_per_level, cfg.norm))
             c_prev = ch[i]
         self.head = nn.Conv2d(c_prev, cfg.out_channels, 1)
         self.pool = nn.MaxPool2d(2)

@@ -113,7 +113,7 @@ def train(tcfg: TrainConfig, mcfg: ModelConfig, resume: bool, ckpt: Path, state_
         if more_epochs > 0:
             sched_start, sched_lr = int(state["epoch"]), 0.5 * tcfg.lr
             tcfg = replace(tcfg, epochs=int(state["epoch"]) + more_epochs)
-        mcfg = ModelConfig(**json.loads(state["model_config"]))
+        mcfg = ModelConfig.from_json_dict(json.loads(state["model_config"]))
     else:
         sched_start, sched_lr = 0, tcfg.lr
     torch.manual_seed(tcfg.seed)
@@ -224,6 +224,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--chunk-minutes", type=float, default=d.chunk_minutes)
     ap.add_argument("--base-channels", type=int, default=m.base_channels)
     ap.add_argument("--depth", type=int, default=m.depth)
+    ap.add_argument("--norm", choices=["group", "none"], default=m.norm)
     ap.add_argument("--label-encoding", choices=["onehot", "scaled"], default=m.label_encoding)
     ap.add_argument("--max-train-cases", type=int, default=0)
     ap.add_argument("--checkpoint", type=Path, default=DEFAULT_CKPT)
@@ -232,7 +233,7 @@ def main(argv: list[str] | None = None) -> int:
     a = ap.parse_args(argv)
     tcfg = TrainConfig(epochs=a.epochs, batch_size=a.batch_size, lr=a.lr, loss=a.loss, threads=a.threads,
                        chunk_minutes=a.chunk_minutes, max_train_cases=a.max_train_cases)
-    mcfg = ModelConfig(base_channels=a.base_channels, depth=a.depth, label_encoding=a.label_encoding)
+    mcfg = ModelConfig(base_channels=a.base_channels, depth=a.depth, label_encoding=a.label_encoding, norm=a.norm)
     if a.more_epochs and not a.resume:
         ap.error("--more-epochs extends a saved run: use it with --resume")
     print(json.dumps(train(tcfg, mcfg, a.resume, a.checkpoint, a.state, a.dirs, a.more_epochs)))

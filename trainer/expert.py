@@ -1,0 +1,247 @@
+"""A privileged planning pilot: the teacher for imitation (trainer/imitation.py) and a reference for evaluation.
+
+The expert sees what the policy does not: the whole layout and the local wind. Per episode it plans, on a
+``cell_m`` grid over the district, the cost-to-go to the target from EVERY cell (Dijkstra from the target on the
+8-connected grid, ``scipy.sparse.csgraph``), so that it can label any state the student visits (DAgger needs
+labels off the expert's own path). Cell cost = length x (1 + ``soft_cost`` x closeness to the nearest building
+or district edge inside ``clearance_soft_m``); cells nearer than ``clearance_hard_m`` to a building are blocked
+(the narrowest gap between buildings is 9.1 m, so the hard clearance must stay below 4.5 m).
+
+Action (the sim's action space, sim_server/dynamics.py): follow the predecessor chain ``lookahead_m`` towards the
+target, fly there at ``cruise_frac`` x top speed (slower in sharp turns and near the target), as an AIRSPEED
+command = desired ground velocity - local wind (clipped to the speed limit); climb towards the target altitude.
+Batched over envs (one numpy gather per look-ahead hop); plans are cached by (layout, target cell).
+"""
+
+from __future__ import annotations
+
+from collections import OrderedDict
+from dataclasses import dataclass
+from typing import Any
+
+import cv2
+import numpy as np
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import dijkstra
+
+_NEIGHBOURS = ((1, 0), (0, 1), (1, 1), (1, -1))   # each undirected edge once (di, dj)
+
+
+@dataclass(frozen=True)
+class ExpertConfig:
+    """Planning-pilot settings (metres, m/s)."""
+
+    cell_m: float = 4.0
+    clearance_hard_m: float = 2.0
+    clearance_soft_m: float = 12.0
+    soft_cost: float = 6.0
+    edge_clearance_m: float = 12.0      # the district edge counts as a wall (leaving it ends the episode)
+    lookahead_m: float = 16.0
+    repel_radius_m: float = 7.0         # inside this distance to a wall, push away from it
+    repel_gain: float = 1.0             # push at the wall, as a fraction of top speed
+    cruise_frac: float = 1.0            # of top airspeed, as ground speed
+    turn_slow_frac: float = 0.55        # ground-speed factor in a 90-degree turn (linear in the turn's cosine)
+    arrive_radius_m: float = 30.0       # slow down linearly inside this distance to the target
+    climb_gain_per_s: float = 0.6       # climb command = gain x altitude error, m/s
+    cache_plans: int = 256
+
+
+def ground_speed(ux: np.ndarray | float, uy: np.ndarray | float, wx: np.ndarray, wy: np.ndarray,
+                 top_ms: float) -> np.ndarray:
+    """Best ground speed (m/s) along the unit direction (ux, uy) in wind (wx, wy) with airspeed <= ``top_ms``:
+    the positive root of |v u - w| = top, i.e. v = u.w + sqrt(top^2 - |w|^2 + (u.w)^2); 0 where the drone
+    cannot make headway along u (cross/head wind too strong)."""
+    along = ux * wx + uy * wy
+    disc = top_ms ** 2 - (wx * wx + wy * wy) + along * along
+    v = along + np.sqrt(np.maximum(disc, 0.0))
+    return np.where(disc >= 0.0, np.maximum(v, 0.0), 0.0)
+
+
+class PlanningExpert:
+    """Labels actions for the envs of a :class:`sim_server.core.DistrictCore` (needs ``workers=1``)."""
+
+    def __init__(self, core: Any, cfg: ExpertConfig = ExpertConfig()) -> None:
+        if core is None:
+            raise ValueError("PlanningExpert needs the in-process simulator core: build the env with workers=1")
+        self.core, self.cfg = core, cfg
+        self.n = core.n
+        self.top_ms = core.cfg.drone.top_airspeed_ms
+        self.climb_ms = core.cfg.drone.max_climb_ms
+        self._graphs: OrderedDict[int, tuple[Any, np.ndarray, int]] = OrderedDict()
+        self._plans: OrderedDict[tuple[int, int], np.ndarray] = OrderedDict()
+        self._key: list[tuple[int, int] | None] = [None] * self.n
+        self._pred: np.ndarray | None = None          # (N, cells) predecessor towards the target, -1 at the target
+        self._g = 0
+        self.wall_dist_m = np.full(self.n, np.inf)   # distance to the nearest building at the last ``actions``
+
+    # ------------------------------------------------------------------ planning
+    def _grid(self, size_m: float) -> int:
+        return int(np.ceil(size_m / self.cfg.cell_m))
+
+    def _graph(self, env_id: int) -> tuple[Any, np.ndarray, int]:
+        """(reversed cost graph, blocked mask (g, g) [iy, ix], g) of env ``env_id``'s layout and wind field.
+
+        Edge cost = travel time (s) x clearance factor; the travel time uses the best ground speed along the edge
+        in the local wind (``ground_speed``), so the plan is wind-aware: it prefers sheltered and downwind
+        routes. Entry [b, a] holds the cost of flying a -> b, so Dijkstra from the target gives cost-to-go."""
+        core = self.core
+        key = (id(core.layouts[env_id]), id(core.fields[env_id]) if core.grid.active[env_id] else 0)
+        if key in self._graphs:
+            self._graphs.move_to_end(key)
+            return self._graphs[key]
+        c = self.cfg
+        size = float(core.size_m[env_id])
+        g = self._grid(size)
+        cell = size / g
+        centres = (np.arange(g) + 0.5) * cell
+        free = np.ones((g, g), np.uint8)
+        for x0, y0, x1, y1 in core.rects[env_id][core.valid[env_id]]:   # per building at setup, not per step
+            free[np.ix_((centres >= y0) & (centres <= y1), (centres >= x0) & (centres <= x1))] = 0
+        dist = cv2.distanceTransform(free, cv2.DIST_L2, 5) * cell            # metres to the nearest building cell
+        edge = np.minimum.outer(np.minimum(centres, size - centres), np.minimum(centres, size - centres))
+        blocked = (dist < c.clearance_hard_m + 0.5 * cell).ravel()
+        close = np.clip(1.0 - dist / c.clearance_soft_m, 0.0, 1.0) ** 2
+        close_e = np.clip(1.0 - edge / c.edge_clearance_m, 0.0, 1.0) ** 2
+        w = (1.0 + c.soft_cost * np.maximum(close, close_e)).ravel()
+        if core.grid.active[env_id]:
+            wx = cv2.resize(core.grid.ux[env_id], (g, g), interpolation=cv2.INTER_LINEAR).ravel()
+            wy = cv2.resize(core.grid.uy[env_id], (g, g), interpolation=cv2.INTER_LINEAR).ravel()
+        else:
+            wx = wy = np.zeros(g * g, np.float32)
+        idx = np.arange(g * g).reshape(g, g)
+        rows, cols, vals = [], [], []
+        for di, dj in _NEIGHBOURS:
+            a = idx[max(0, -di): g - max(0, di), max(0, -dj): g - max(0, dj)].ravel()
+            b = idx[max(0, di): g - max(0, -di), max(0, dj): g - max(0, -dj)].ravel()
+            ok = ~blocked[a] & ~blocked[b]
+            a, b = a[ok], b[ok]
+            length = cell * float(np.hypot(di, dj))
+            ux, uy = dj / np.hypot(di, dj), di / np.hypot(di, dj)
+            mx, my = 0.5 * (wx[a] + wx[b]), 0.5 * (wy[a] + wy[b])
+            factor = 0.5 * (w[a] + w[b])
+            for sgn, src, dst in ((1.0, a, b), (-1.0, b, a)):
+                vg = ground_speed(sgn * ux, sgn * uy, mx, my, self.top_ms)
+                rows.append(dst)
+                cols.append(src)
+                vals.append(length / np.maximum(vg, 0.3) * factor)
+        graph = coo_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
+                           shape=(g * g, g * g)).tocsr()
+        out = (graph, blocked.reshape(g, g), g)
+        self._graphs[key] = out
+        while len(self._graphs) > 64:
+            self._graphs.popitem(last=False)
+        return out
+
+    def _cell_of(self, env_ids: np.ndarray, x_m: np.ndarray, y_m: np.ndarray) -> np.ndarray:
+        g = self._g
+        cell = self.core.size_m[env_ids] / g
+        ix = np.clip((x_m / cell).astype(np.int64), 0, g - 1)
+        iy = np.clip((y_m / cell).astype(np.int64), 0, g - 1)
+        return iy * g + ix
+
+    def replan(self, env_ids: np.ndarray | None = None) -> None:
+        """Plan for ``env_ids`` (default: every env whose layout or target changed since the last call)."""
+        core = self.core
+        ids = np.arange(self.n) if env_ids is None else np.asarray(env_ids)
+        for i in ids:
+            graph, blocked, g = self._graph(int(i))
+            if self._pred is None or self._g != g:
+                self._g = g
+                self._pred = np.full((self.n, g * g), -1, np.int32)
+                self._key = [None] * self.n
+            t_cell = int(self._cell_of(np.array([i]), core.target[i:i + 1, 0], core.target[i:i + 1, 1])[0])
+            key = (self._field_key(int(i)), t_cell)
+            if self._key[i] == key:
+                continue
+            pred = self._plans.get(key)
+            if pred is None:
+                src = t_cell
+                if blocked.ravel()[src]:   # a target next to a wall: start from the nearest free cell
+                    free = np.flatnonzero(~blocked.ravel())
+                    ty, tx = divmod(src, g)
+                    src = int(free[np.argmin((free // g - ty) ** 2 + (free % g - tx) ** 2)])
+                _, p = dijkstra(graph, directed=True, indices=src, return_predecessors=True)
+                pred = np.where(p < 0, -1, p).astype(np.int32)
+                self._plans[key] = pred
+                while len(self._plans) > self.cfg.cache_plans:
+                    self._plans.popitem(last=False)
+            else:
+                self._plans.move_to_end(key)
+            self._pred[i] = pred
+            self._key[i] = key
+
+    def _stale(self) -> np.ndarray:
+        core = self.core
+        if self._pred is None:
+            return np.arange(self.n)
+        cells = self._cell_of(np.arange(self.n), core.target[:, 0], core.target[:, 1])
+        return np.array([i for i in range(self.n)
+                         if self._key[i] != (self._field_key(i), int(cells[i]))], np.int64)
+
+    def _field_key(self, i: int) -> tuple[int, int]:
+        core = self.core
+        return id(core.layouts[i]), id(core.fields[i]) if core.grid.active[i] else 0
+
+    def _repulsion(self, pos: np.ndarray) -> np.ndarray:
+        """(N, 2) m/s push away from the nearest building face inside ``repel_radius_m``."""
+        c, core = self.cfg, self.core
+        r = core.rects
+        qx = np.clip(pos[:, 0:1], r[:, :, 0], r[:, :, 2])
+        qy = np.clip(pos[:, 1:2], r[:, :, 1], r[:, :, 3])
+        dx, dy = pos[:, 0:1] - qx, pos[:, 1:2] - qy
+        d = np.where(core.valid, np.hypot(dx, dy), np.inf)
+        k = np.argmin(d, axis=1)
+        rows = np.arange(self.n)
+        dk = d[rows, k]
+        self.wall_dist_m = dk
+        away = np.stack([dx[rows, k], dy[rows, k]], axis=1) / np.maximum(dk, 1e-6)[:, None]
+        push = c.repel_gain * self.top_ms * np.clip(1.0 - dk / c.repel_radius_m, 0.0, 1.0)
+        return away * push[:, None]
+
+    # ------------------------------------------------------------------ acting
+    def actions(self) -> np.ndarray:
+        """(N, 3) float32 actions in [-1, 1] for the envs' current states (plans refreshed where stale)."""
+        stale = self._stale()
+        if stale.size:
+            self.replan(stale)
+        core, c, g = self.core, self.cfg, self._g
+        n = self.n
+        rows = np.arange(n)
+        pos = core.pos
+        cell_m = core.size_m / g
+        cur = self._cell_of(rows, pos[:, 0], pos[:, 1])
+        hops = max(1, int(round(c.lookahead_m / float(cell_m.mean()))))
+        chain = [cur]
+        for _ in range(2 * hops):
+            nxt = self._pred[rows, chain[-1]]
+            chain.append(np.where(nxt < 0, chain[-1], nxt))
+        def centre(cidx: np.ndarray) -> np.ndarray:
+            iy, ix = np.divmod(cidx, g)
+            return np.stack([(ix + 0.5) * cell_m, (iy + 0.5) * cell_m], axis=1)
+        p1, p2 = centre(chain[hops]), centre(chain[2 * hops])
+        unreachable = (self._pred[rows, cur] < 0) & (chain[hops] == cur)
+        d_t = core.target[:, :2] - pos[:, :2]
+        dist_t = np.linalg.norm(d_t, axis=1)
+        near = dist_t < 2.0 * float(cell_m.mean())
+        aim = np.where((near | unreachable)[:, None], core.target[:, :2], p1)
+        v1 = aim - pos[:, :2]
+        n1 = np.linalg.norm(v1, axis=1, keepdims=True)
+        u1 = v1 / np.maximum(n1, 1e-6)
+        v2 = p2 - p1
+        u2 = v2 / np.maximum(np.linalg.norm(v2, axis=1, keepdims=True), 1e-6)
+        cos_turn = np.clip(np.sum(u1 * u2, axis=1), 0.0, 1.0)
+        speed = self.top_ms * c.cruise_frac * (c.turn_slow_frac + (1.0 - c.turn_slow_frac) * cos_turn)
+        speed = np.minimum(speed, self.top_ms * np.clip(dist_t / c.arrive_radius_m, 0.15, 1.0))
+        wx, wy = core.grid.sample(pos[:, 0], pos[:, 1])
+        vg_max = ground_speed(u1[:, 0], u1[:, 1], wx, wy, self.top_ms)
+        speed = np.minimum(speed, np.maximum(0.95 * vg_max, 0.0))
+        v_ground = u1 * speed[:, None] + self._repulsion(pos)
+        v_air = v_ground - np.stack([wx, wy], axis=1)
+        hopeless = vg_max <= 0.0          # the wind along the path beats the drone: full airspeed along it
+        v_air[hopeless] = u1[hopeless] * self.top_ms
+        a = np.empty((n, 3), np.float32)
+        a_xy = v_air / self.top_ms
+        norm = np.linalg.norm(a_xy, axis=1, keepdims=True)
+        a[:, :2] = a_xy / np.maximum(norm, 1.0)
+        a[:, 2] = np.clip(c.climb_gain_per_s * (core.target[:, 2] - pos[:, 2]) / self.climb_ms, -1.0, 1.0)
+        return a
