@@ -98,8 +98,11 @@ def run_mode(actor: PaperLSTMPolicy, env: Any, n_episodes: int, plot_budget: int
     records: list[dict[str, Any]] = []
     trajs: list[dict[str, Any]] = []
     live: dict[int, dict[str, Any]] = {}
+    wind_of: dict[int, tuple[float, float]] = {}
 
     def begin(i: int) -> None:
+        w = core.winds[i]
+        wind_of[i] = (float(w.speed_ms), float(w.angle_deg)) if w is not None and core.grid.active[i] else (0.0, 0.0)
         if len(trajs) + len(live) < plot_budget and done_count[i] < quota[i]:
             active = bool(core.grid.active[i])
             live[i] = {"path": [core.pos[i].copy()], "target": core.target[i].copy(),
@@ -134,7 +137,8 @@ def run_mode(actor: PaperLSTMPolicy, env: Any, n_episodes: int, plot_budget: int
                     continue
                 outcome = next((o for o in OUTCOMES if log[f"Metrics/{o}_rate"][j] > 0.5), "unknown")
                 rec = {"env": int(i), "outcome": outcome, "time_s": float(log["Metrics/episode_time_s"][j]),
-                       "path_m": float(log["Metrics/path_m"][j])}
+                       "path_m": float(log["Metrics/path_m"][j]), "inlet_speed_ms": wind_of[int(i)][0],
+                       "inlet_angle_deg": wind_of[int(i)][1]}
                 records.append(rec)
                 done_count[i] += 1
                 bar.update(1)
@@ -248,8 +252,12 @@ def evaluate(args: argparse.Namespace) -> dict[str, Any]:
                         title=f"{Path(args.checkpoint).name if args.pilot == 'policy' else 'expert'}: episode {k}, wind {t['wind_mode']} ({args.wind}), "
                               f"{t['outcome']}, {len(path) * 0.2:.0f} s")
     by_mode = {m: summarize([r for r in records if r["wind_mode"] == m]) for m in plan}
+    top = 13.4  # DroneConfig.top_airspeed_ms: a headwind above it cannot be flown against in the open
+    by_speed = {f"{m}_inlet_{'le' if le else 'gt'}_13.4": summarize(
+        [r for r in records if r["wind_mode"] == m and (r["inlet_speed_ms"] <= top) == le])
+        for m in plan if m != "none" for le in (True, False)}
     save_json_atomic(out / "eval.json", {
-        **summary, "by_wind_mode": by_mode, "args": vars(args), "wall_s": time.monotonic() - t0,
+        **summary, "by_wind_mode": by_mode, "by_inlet_speed": by_speed, "args": vars(args), "wall_s": time.monotonic() - t0,
         "train_config": cfg.to_json_dict() if cfg else None, "episodes_detail": records})
     return summary
 
