@@ -28,6 +28,7 @@ class ModelConfig:
     box_start: int = 0          # index of the first of the 72 box-vertex values in the 87-value observation
     init_std: float = 0.6       # initial Gaussian std of the (normalised, [-1, 1]) velocity command
     box_features: bool = True   # add trainer.model.box_geometry (explicit wall distance/direction) to the trunk
+    edge_features: bool = True  # add trainer.model.edge_geometry (district-edge proximity) to the trunk
 
 
 @dataclass(frozen=True)
@@ -149,6 +150,7 @@ class TrainConfig:
             "box_start": m.box_start,
             "conv_channels": m.conv_channels,
             "box_features": m.box_features,
+            "edge_features": m.edge_features,
         }
         actor = dict(common, distribution_cfg={"class_name": "GaussianDistribution", "init_std": m.init_std,
                                                "std_type": "scalar", "std_range": [0.05, 2.0]})

@@ -193,7 +193,9 @@ class PlanningExpert:
         k = np.argmin(d, axis=1)
         rows = np.arange(self.n)
         dk = d[rows, k]
-        self.wall_dist_m = dk
+        size = core.size_m
+        edge = np.minimum(np.minimum(pos[:, 0], size - pos[:, 0]), np.minimum(pos[:, 1], size - pos[:, 1]))
+        self.wall_dist_m = np.minimum(dk, edge)      # the district edge counts as a wall
         away = np.stack([dx[rows, k], dy[rows, k]], axis=1) / np.maximum(dk, 1e-6)[:, None]
         push = c.repel_gain * self.top_ms * np.clip(1.0 - dk / c.repel_radius_m, 0.0, 1.0)
         return away * push[:, None]

@@ -70,6 +70,21 @@ def box_geometry(raw: torch.Tensor, box_start: int = 0) -> torch.Tensor:
     return (f * present.unsqueeze(-1)).flatten(1)
 
 
+N_EDGE_FEATURES = 8
+POS_START = 78          # sim_server/observation.py: drone x, y / district size
+
+
+def edge_geometry(raw: torch.Tensor, district_m: float = 914.4) -> torch.Tensor:
+    """(B, 8) proximity of the 4 district edges (leaving the district ends the episode) from the RAW observation:
+    exp(-d / 10 m) and exp(-d / 40 m) of the distance d to the west, east, south and north edge, with the
+    district side taken as ``district_m`` (the observation stores x / L, y / L). Same reason as ``box_geometry``:
+    15 m from the edge is a 0.016 change of the normalised position."""
+    p0 = 78     # POS_START (a literal for TorchScript)
+    fx, fy = raw[:, p0], raw[:, p0 + 1]
+    d = torch.stack([fx, 1.0 - fx, fy, 1.0 - fy], dim=-1).clamp_min(0.0) * district_m
+    return torch.cat([torch.exp(-d / 10.0), torch.exp(-d / 40.0)], dim=-1)
+
+
 def _activation(name: str) -> nn.Module:
     table = {"elu": nn.ELU, "relu": nn.ReLU, "tanh": nn.Tanh, "silu": nn.SiLU}
     if name not in table:
@@ -85,7 +100,7 @@ class BoxTrunk(nn.Module):
     """
 
     def __init__(self, obs_dim: int, box_start: int, conv_channels: int, hidden_dims: tuple[int, ...],
-                 activation: str, box_features: bool = True) -> None:
+                 activation: str, box_features: bool = True, edge_features: bool = True) -> None:
         super().__init__()
         if box_start < 0 or box_start + BOX_DIM > obs_dim:
             raise ValueError(f"box block [{box_start}, {box_start + BOX_DIM}) does not fit in obs_dim={obs_dim}")
@@ -102,7 +117,9 @@ class BoxTrunk(nn.Module):
         self.act_conv2 = _activation(activation)
         layers: list[nn.Module] = []
         self.box_features = box_features
-        in_dim = obs_dim - BOX_DIM + N_BOXES * conv_channels + (N_BOXES * N_BOX_FEATURES if box_features else 0)
+        self.edge_features = edge_features
+        in_dim = (obs_dim - BOX_DIM + N_BOXES * conv_channels + (N_BOXES * N_BOX_FEATURES if box_features else 0)
+                  + (N_EDGE_FEATURES if edge_features else 0))
         for h in hidden_dims:
             layers += [nn.Linear(in_dim, h), _activation(activation)]
             in_dim = h
@@ -121,6 +138,8 @@ class BoxTrunk(nn.Module):
         parts = [z.flatten(1), rest]
         if self.box_features:
             parts.append(box_geometry(raw.reshape(-1, self.obs_dim), s))
+        if self.edge_features:
+            parts.append(edge_geometry(raw.reshape(-1, self.obs_dim)))
         h = self.hidden(torch.cat(parts, dim=-1))
         return h.reshape(lead + [self.out_dim])
 
@@ -149,12 +168,14 @@ class PaperLSTMPolicy(RNNModel):
         box_start: int = 0,
         conv_channels: int = 32,
         box_features: bool = True,
+        edge_features: bool = True,
     ) -> None:
         if rnn_type != "lstm":
             raise ValueError(f"PaperLSTMPolicy needs rnn_type='lstm' (got {rnn_type!r}); the paper uses one LSTM")
         super().__init__(obs, obs_groups, obs_set, output_dim, hidden_dims, activation, obs_normalization,
                          distribution_cfg, rnn_type, rnn_hidden_dim, rnn_num_layers)
-        self.trunk = BoxTrunk(self.obs_dim, box_start, conv_channels, tuple(hidden_dims), activation, box_features)
+        self.trunk = BoxTrunk(self.obs_dim, box_start, conv_channels, tuple(hidden_dims), activation, box_features,
+                              edge_features)
         self.rnn = RNN(self.trunk.out_dim, rnn_hidden_dim, rnn_num_layers, "lstm")
         out_dim = self.distribution.input_dim if self.distribution is not None else output_dim
         self.mlp = nn.Sequential(nn.Linear(rnn_hidden_dim, out_dim))

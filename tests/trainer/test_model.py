@@ -10,7 +10,7 @@ import torch
 from tensordict import TensorDict
 
 from trainer.config import TrainConfig
-from trainer.model import N_BOX_FEATURES, box_geometry, OBS_DIM, PaperLSTMPolicy
+from trainer.model import N_BOX_FEATURES, N_EDGE_FEATURES, box_geometry, edge_geometry, OBS_DIM, PaperLSTMPolicy
 
 torch.set_num_threads(1)
 H = TrainConfig().model.rnn_hidden_dim
@@ -46,7 +46,7 @@ def test_shapes_and_parameter_count() -> None:
     sampled = m(_obs(8), stochastic_output=True)
     assert sampled.shape == (8, 3)
     assert m.get_hidden_state()[0].shape == (1, 8, H)
-    assert m.trunk.hidden[0].in_features == 87 - 72 + 3 * 32 + 3 * N_BOX_FEATURES
+    assert m.trunk.hidden[0].in_features == 87 - 72 + 3 * 32 + 3 * N_BOX_FEATURES + N_EDGE_FEATURES
     rsl, _, critic_cfg = _cfgs()
     c = PaperLSTMPolicy(_obs(8), rsl["obs_groups"], "critic", 1, **critic_cfg)
     assert c(_obs(8)).shape == (8, 1)
@@ -168,3 +168,13 @@ def test_box_geometry_hand_computed() -> None:
         [1.0, -20.0 / d1, 20.0 / d1, math.exp(-d1 / 10), math.exp(-d1 / 40), -20.0 / d1],
         [0.0] * 6])
     assert torch.allclose(f, expect, atol=1e-4)
+
+
+def test_edge_geometry_hand_computed() -> None:
+    """Drone at x = 10 m, y = 457.2 m (the middle) of the 914.4 m district: west edge 10 m, east 904.4 m,
+    south and north 457.2 m."""
+    raw = torch.zeros(1, OBS_DIM)
+    raw[0, 78], raw[0, 79] = 10.0 / 914.4, 0.5
+    f = edge_geometry(raw)
+    d = torch.tensor([10.0, 904.4, 457.2, 457.2])
+    assert torch.allclose(f[0], torch.cat([torch.exp(-d / 10), torch.exp(-d / 40)]), atol=1e-5)
