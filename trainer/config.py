@@ -94,6 +94,7 @@ class ImitationConfig:
 
     iterations: int = 1500
     num_learning_epochs: int = 3
+    num_mini_batches: int = 4         # gradient steps per epoch (groups of whole env trajectories)
     learning_rate: float = 1e-3
     beta_start: float = 0.5
     beta_end: float = 0.1
@@ -173,7 +174,7 @@ class TrainConfig:
     @staticmethod
     def from_json_dict(d: dict[str, Any]) -> "TrainConfig":
         def build(cls: type, data: dict[str, Any]) -> Any:
-            kwargs = {}
+            kwargs = dict(_ABSENT_MEANS.get(cls.__name__, {}))
             names = {f.name: f for f in dataclasses.fields(cls)}
             for k, v in data.items():
                 if k not in names:
@@ -191,6 +192,12 @@ class TrainConfig:
     def replace(self, **changes: Any) -> "TrainConfig":
         return dataclasses.replace(self, **changes)
 
+
+# keys added after configs were first saved: a JSON without them was written before the feature existed
+_ABSENT_MEANS: dict[str, dict[str, Any]] = {
+    "ModelConfig": {"box_features": False, "edge_features": False},
+    "TrainConfig": {"imitation": ImitationConfig(iterations=0)},
+}
 
 _NESTED: dict[tuple[str, str], type] = {
     ("TrainConfig", "model"): ModelConfig,

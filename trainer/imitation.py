@@ -10,8 +10,9 @@ One iteration (``DaggerLearner.iteration``), shapes (T = num_steps_per_env, N = 
 1. Rollout: each env's episode is flown by the expert (probability beta, drawn at the env's reset) or by the
    student (action mean + Gaussian noise); the expert's action labels every step; the critic's values, the
    rewards, dones and time-outs are stored as (T, N) tensors; the LSTM states at the rollout's start are kept.
-2. Update: ``num_learning_epochs`` passes of truncated BPTT over the T steps from those states (hidden state
-   zeroed after a done, as in the rollout): loss = MSE(actor mean, expert action)
+2. Update: ``num_learning_epochs`` passes, each over ``num_mini_batches`` random groups of envs (whole
+   T-step trajectories), of truncated BPTT from those states (hidden state zeroed after a done, as in the
+   rollout): loss = MSE(actor mean, expert action)
    + value_loss_coef * MSE(critic, GAE(gamma, lam) returns); the action error is weighted by
    1 + near_weight * exp(-d / 15 m) (d: the expert's distance to the nearest wall), because the few steps
    next to a wall decide a collision and are a small share of the data.
@@ -141,18 +142,23 @@ class DaggerLearner:
         st = {k: torch.stack(v) for k, v in buf.items()}
         returns = gae_returns(st["reward"], st["value"], st["done"], last_v, gamma, lam)
         act_loss = val_loss = 0.0
+        n_mb = max(1, min(self.icfg.num_mini_batches, self.n))
+        params = [p for g in self.optimizer.param_groups for p in g["params"]]
         for _ in range(self.icfg.num_learning_epochs):
-            mean = unroll(actor, st["obs"], st["done"], h0_a)
-            value = unroll(critic, st["obs"], st["done"], h0_c).squeeze(-1)
-            la = torch.mean(st["weight"].unsqueeze(-1) * (mean - st["label"]) ** 2)
-            lv = torch.mean((value - returns) ** 2)
-            loss = la + self.icfg.value_loss_coef * lv
-            self.optimizer.zero_grad()
-            loss.backward()
-            nn.utils.clip_grad_norm_([p for g in self.optimizer.param_groups for p in g["params"]],
-                                     self.cfg.ppo.max_grad_norm)
-            self.optimizer.step()
-            act_loss, val_loss = float(la.detach()), float(lv.detach())
+            for idx in torch.randperm(self.n).chunk(n_mb):       # mini-batches of whole env trajectories
+                h_a = (h0_a[0][:, idx], h0_a[1][:, idx])
+                h_c = (h0_c[0][:, idx], h0_c[1][:, idx])
+                obs_mb, done_mb = st["obs"][:, idx], st["done"][:, idx]
+                mean = unroll(actor, obs_mb, done_mb, h_a)
+                value = unroll(critic, obs_mb, done_mb, h_c).squeeze(-1)
+                la = torch.mean(st["weight"][:, idx].unsqueeze(-1) * (mean - st["label"][:, idx]) ** 2)
+                lv = torch.mean((value - returns[:, idx]) ** 2)
+                loss = la + self.icfg.value_loss_coef * lv
+                self.optimizer.zero_grad()
+                loss.backward()
+                nn.utils.clip_grad_norm_(params, self.cfg.ppo.max_grad_norm)
+                self.optimizer.step()
+                act_loss, val_loss = float(la.detach()), float(lv.detach())
         if getattr(actor, "distribution", None) is not None:
             actor.distribution.update(mean.detach().reshape(-1, mean.shape[-1]))   # for the logger's std
         learn_s = time.time() - t1

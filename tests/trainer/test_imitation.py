@@ -113,3 +113,14 @@ def test_dagger_then_ppo_resumes(tmp_path: Path) -> None:
     assert ck["iter"] == 4
     std = ck["actor_state_dict"]["distribution.std_param"]
     assert all(math.isfinite(float(s)) for s in std)
+
+
+def test_configs_written_before_the_new_features_load_without_them() -> None:
+    from trainer.config import TrainConfig
+
+    d = TrainConfig().to_json_dict()
+    del d["imitation"], d["model"]["box_features"], d["model"]["edge_features"]
+    old = TrainConfig.from_json_dict(d)
+    assert old.imitation.iterations == 0
+    assert not old.model.box_features and not old.model.edge_features
+    assert TrainConfig.from_json_dict(TrainConfig().to_json_dict()) == TrainConfig()
