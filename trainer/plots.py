@@ -95,9 +95,25 @@ def _shade_phases(ax: Any, s: dict[str, tuple[np.ndarray, np.ndarray]]) -> None:
             start = i
 
 
+def imitation_iterations(logdir: str | Path) -> int:
+    """DAgger iterations of the run behind ``logdir`` (from the checkpoint JSON beside it; 0 when unknown):
+    ``X_train_log.jsonl`` -> ``X.json``, ``metrics.jsonl`` or a run directory -> ``latest.json``."""
+    import json
+    p = Path(logdir)
+    cands = ([p.with_name(p.name.replace("_train_log.jsonl", ".json")), p.with_name("latest.json")]
+             if p.suffix == ".jsonl" else [p / "latest.json"])
+    for c in cands:
+        if c.is_file() and c != p:
+            cfg = json.loads(c.read_text()).get("train_config", {})
+            return int(cfg.get("imitation", {}).get("iterations", 0))
+    return 0
+
+
 def learning_curve(logdir: str | Path, out: str | Path, smooth: int = 10) -> Path:
-    """Write the learning-curve PNG from a run directory (TensorBoard events) or a ``.jsonl`` metrics log."""
+    """Write the learning-curve PNG from a run directory (TensorBoard events) or a ``.jsonl`` metrics log.
+    A dashed line marks where DAgger hands over to PPO (``imitation_iterations``)."""
     s = read_metrics_jsonl(logdir) if str(logdir).endswith(".jsonl") else read_scalars(logdir)
+    n_dagger = imitation_iterations(logdir)
     fig, axes = plt.subplots(3, 1, figsize=(9, 9), sharex=True)
     ax = axes[0]
     _shade_phases(ax, s)
@@ -125,7 +141,14 @@ def learning_curve(logdir: str | Path, out: str | Path, smooth: int = 10) -> Pat
     ax.set_ylabel("s")
     ax.set_xlabel("iteration")
     ax.legend(loc="upper right", fontsize=8)
-    fig.suptitle(f"WindSAR PPO-LSTM training ({Path(logdir)})")
+    last = max((int(v[0][-1]) for v in s.values() if len(v[0])), default=0)
+    if 0 < n_dagger <= last:
+        for a in axes:
+            a.axvline(n_dagger, color="k", ls="--", lw=1)
+        axes[0].text(n_dagger, 0.03, " DAgger | PPO ", transform=axes[0].get_xaxis_transform(), ha="center",
+                     fontsize=8, bbox={"fc": "white", "ec": "none"})
+    method = "DAgger warm start, then PPO" if 0 < n_dagger <= last else ("DAgger" if n_dagger else "PPO")
+    fig.suptitle(f"WindSAR LSTM policy training: {method} ({Path(logdir)})")
     fig.tight_layout()
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
