@@ -209,10 +209,11 @@ _NESTED: dict[tuple[str, str], type] = {
 
 
 def quick_config(run_dir: str = "runs/quick") -> TrainConfig:
-    """The documented ``--quick`` setting: 32 envs x 32 steps x 120 iterations (123 k samples), the same network
-    at half width (128), phase 1 (still air; reaching phase 2 needs 60 % success over 30 episodes, then the
-    analytic wind model is used, so no surrogate checkpoint is needed). About 2 minutes on one core; the mean
-    episode reward climbs from about -11 (leaving the district) to +60..80 (flying to the target)."""
+    """The documented ``--quick`` setting: 32 envs x 32 steps x 120 iterations (123 k samples): 80 DAgger
+    iterations then 40 PPO, the same network at half width (128), phase 1 (still air; phase 2 would need 60 %
+    success over 30 episodes and then uses the analytic wind model, so no surrogate checkpoint is needed).
+    Measured (`make up-quick`): 111 s wall; the mean episode reward climbs from about -9 (crashing at once) to
+    20-50 (heading for the target, avoiding the first buildings); crossing the district needs the full run."""
     return TrainConfig(
         num_envs=32, num_steps_per_env=32, max_iterations=120, save_every=10, run_dir=run_dir,
         model=ModelConfig(hidden_dims=(128, 128), conv_channels=16, rnn_hidden_dim=128),
