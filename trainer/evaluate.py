@@ -252,7 +252,8 @@ def evaluate(args: argparse.Namespace) -> dict[str, Any]:
                         title=f"{Path(args.checkpoint).name if args.pilot == 'policy' else 'expert'}: episode {k}, wind {t['wind_mode']} ({args.wind}), "
                               f"{t['outcome']}, {len(path) * 0.2:.0f} s")
     by_mode = {m: summarize([r for r in records if r["wind_mode"] == m]) for m in plan}
-    top = 13.4  # DroneConfig.top_airspeed_ms: a headwind above it cannot be flown against in the open
+    from sim_server.config import DroneConfig
+    top = DroneConfig().top_airspeed_ms   # a headwind above it cannot be flown against in the open
     by_speed = {f"{m}_inlet_{'le' if le else 'gt'}_13.4": summarize(
         [r for r in records if r["wind_mode"] == m and (r["inlet_speed_ms"] <= top) == le])
         for m in plan if m != "none" for le in (True, False)}

@@ -67,8 +67,8 @@ class PlanningExpert:
         self.n = core.n
         self.top_ms = core.cfg.drone.top_airspeed_ms
         self.climb_ms = core.cfg.drone.max_climb_ms
-        self._graphs: OrderedDict[int, tuple[Any, np.ndarray, int]] = OrderedDict()
-        self._plans: OrderedDict[tuple[int, int], np.ndarray] = OrderedDict()
+        self._graphs: OrderedDict[tuple[int, int], tuple[Any, ...]] = OrderedDict()
+        self._plans: OrderedDict[tuple[tuple[int, int], int], tuple[np.ndarray, tuple[Any, Any]]] = OrderedDict()
         self._key: list[tuple[int, int] | None] = [None] * self.n
         self._pred: np.ndarray | None = None          # (N, cells) predecessor towards the target, -1 at the target
         self._g = 0
@@ -85,10 +85,10 @@ class PlanningExpert:
         in the local wind (``ground_speed``), so the plan is wind-aware: it prefers sheltered and downwind
         routes. Entry [b, a] holds the cost of flying a -> b, so Dijkstra from the target gives cost-to-go."""
         core = self.core
-        key = (id(core.layouts[env_id]), id(core.fields[env_id]) if core.grid.active[env_id] else 0)
+        key = self._field_key(env_id)
         if key in self._graphs:
             self._graphs.move_to_end(key)
-            return self._graphs[key]
+            return self._graphs[key][:3]
         c = self.cfg
         size = float(core.size_m[env_id])
         g = self._grid(size)
@@ -127,7 +127,7 @@ class PlanningExpert:
         graph = coo_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
                            shape=(g * g, g * g)).tocsr()
         out = (graph, blocked.reshape(g, g), g)
-        self._graphs[key] = out
+        self._graphs[key] = out + (self._keyed_objects(env_id),)
         while len(self._graphs) > 64:
             self._graphs.popitem(last=False)
         return out
@@ -153,7 +153,8 @@ class PlanningExpert:
             key = (self._field_key(int(i)), t_cell)
             if self._key[i] == key:
                 continue
-            pred = self._plans.get(key)
+            hit = self._plans.get(key)
+            pred = None if hit is None else hit[0]
             if pred is None:
                 src = t_cell
                 if blocked.ravel()[src]:   # a target next to a wall: start from the nearest free cell
@@ -162,7 +163,7 @@ class PlanningExpert:
                     src = int(free[np.argmin((free // g - ty) ** 2 + (free % g - tx) ** 2)])
                 _, p = dijkstra(graph, directed=True, indices=src, return_predecessors=True)
                 pred = np.where(p < 0, -1, p).astype(np.int32)
-                self._plans[key] = pred
+                self._plans[key] = (pred, self._keyed_objects(int(i)))
                 while len(self._plans) > self.cfg.cache_plans:
                     self._plans.popitem(last=False)
             else:
@@ -179,8 +180,13 @@ class PlanningExpert:
                          if self._key[i] != (self._field_key(i), int(cells[i]))], np.int64)
 
     def _field_key(self, i: int) -> tuple[int, int]:
+        """Cache key of env ``i``'s layout and wind field (object ids; the caches hold the objects themselves,
+        see ``_keyed_objects``, so an id cannot be reused by another object while its entry exists)."""
         core = self.core
         return id(core.layouts[i]), id(core.fields[i]) if core.grid.active[i] else 0
+
+    def _keyed_objects(self, i: int) -> tuple[Any, Any]:
+        return self.core.layouts[i], self.core.fields[i]
 
     def _repulsion(self, pos: np.ndarray) -> np.ndarray:
         """(N, 2) m/s push away from the nearest building face inside ``repel_radius_m``."""
