@@ -107,6 +107,32 @@ class ImitationConfig:
 
 
 @dataclass(frozen=True)
+class ShieldConfig:
+    """The safety filter of trainer/shield.py, part of the environment in training and evaluation.
+
+    ``enabled``: filter every action. ``gain_per_s``: allowed approach speed per metre of gap (0.5 /s is
+    critically damped with the 0.5 s airspeed loop). ``margin_m``: the gap kept to a wall or an edge.
+    ``passes``: sweeps over the constraints. ``memory_steps`` / ``memory_keep``: the footprints perceived in the
+    last steps are remembered (a wall beside the drone leaves the front camera's view) and the nearest ones
+    constrain the command together with the 4 district edges."""
+
+    enabled: bool = True
+    gain_per_s: float = 0.5
+    margin_m: float = 4.0
+    passes: int = 2
+    memory_steps: int = 15              # remember perceived footprints for 15 steps (3 s at 5 Hz)
+    memory_keep: int = 4                # constraints from the 4 nearest remembered footprints
+    top_airspeed_ms: float = 13.4       # DroneConfig.top_airspeed_ms
+    district_m: float = 914.4           # DistrictConfig side (the observation stores x / L)
+
+    def __post_init__(self) -> None:
+        if not self.gain_per_s > 0 or self.margin_m < 0 or self.passes < 1 or self.memory_steps < 1 \
+                or self.memory_keep < 1:
+            raise ValueError(f"ShieldConfig: need gain_per_s > 0, margin_m >= 0 and passes, memory_steps, "
+                             f"memory_keep >= 1; got {self}")
+
+
+@dataclass(frozen=True)
 class TrainConfig:
     """Everything a training run needs; saved as ``<checkpoint>.json``."""
 
@@ -121,6 +147,7 @@ class TrainConfig:
     curriculum: CurriculumConfig = field(default_factory=CurriculumConfig)
     wind: WindConfig = field(default_factory=WindConfig)
     imitation: ImitationConfig = field(default_factory=ImitationConfig)
+    shield: ShieldConfig = field(default_factory=ShieldConfig)
     sim_overrides: dict[str, Any] = field(default_factory=dict)   # extra SimConfig fields (e.g. max_episode_s)
     torch_threads: int = 1
 
@@ -196,7 +223,7 @@ class TrainConfig:
 # keys added after configs were first saved: a JSON without them was written before the feature existed
 _ABSENT_MEANS: dict[str, dict[str, Any]] = {
     "ModelConfig": {"box_features": False, "edge_features": False},
-    "TrainConfig": {"imitation": ImitationConfig(iterations=0)},
+    "TrainConfig": {"imitation": ImitationConfig(iterations=0), "shield": ShieldConfig(enabled=False)},
 }
 
 _NESTED: dict[tuple[str, str], type] = {
@@ -205,6 +232,7 @@ _NESTED: dict[tuple[str, str], type] = {
     ("TrainConfig", "curriculum"): CurriculumConfig,
     ("TrainConfig", "wind"): WindConfig,
     ("TrainConfig", "imitation"): ImitationConfig,
+    ("TrainConfig", "shield"): ShieldConfig,
 }
 
 

@@ -122,10 +122,17 @@ def make_sim_config(num_envs: int, seed: int, task: PhaseTask, wind_source: str 
     return dataclasses.replace(base, task=sim_task(task, max_ep))
 
 
-def make_env(sim_cfg: Any, wind: Any = None) -> Any:
+def make_env(sim_cfg: Any, wind: Any = None, shield: Any = None) -> Any:
+    """The simulator's vectorised env; wrapped in ``trainer.shield.ShieldedEnv`` when ``shield`` (a
+    ``ShieldConfig``) is enabled."""
     from sim_server.vec_env import DistrictVecEnv
 
-    return DistrictVecEnv(sim_cfg, wind=wind)
+    env = DistrictVecEnv(sim_cfg, wind=wind)
+    if shield is not None and shield.enabled:
+        from trainer.shield import ShieldedEnv
+
+        env = ShieldedEnv(env, shield)
+    return env
 
 
 def repo_root() -> Path:

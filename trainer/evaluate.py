@@ -23,6 +23,7 @@ successful episodes (time to the target, flown path length), null when none succ
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import sys
 import time
@@ -34,11 +35,12 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from trainer.config import TrainConfig, save_json_atomic
+from trainer.config import ShieldConfig, TrainConfig, save_json_atomic
 from trainer.curriculum import PHASE4_CYCLE, PhaseTask
 from trainer.envs import DEFAULT_ENDPOINT, WindLink, make_env, make_sim_config, sim_task
 from trainer.model import PaperLSTMPolicy
 from trainer.plots import trajectory_plot
+from trainer.shield import ShieldedEnv
 
 EVAL_LAYOUT_SEED0 = 1_000_000_000
 OUTCOMES = ("success", "collision", "timeout", "out_of_bounds")
@@ -76,6 +78,14 @@ class ExpertPilot:
 
     def reset(self, dones: Any = None) -> None:
         pass
+
+
+def shield_config(choice: str, cfg: TrainConfig | None) -> ShieldConfig:
+    """``--shield``: 'config' = the checkpoint's (off for the expert pilot), 'on' / 'off' force it."""
+    base = cfg.shield if cfg is not None else ShieldConfig(enabled=False)
+    if choice == "config":
+        return base
+    return dataclasses.replace(base, enabled=choice == "on")
 
 
 def split_episodes(n: int, modes: tuple[str, ...]) -> dict[str, int]:
@@ -175,6 +185,8 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     ap.add_argument("--wind-endpoint", default=DEFAULT_ENDPOINT)
     ap.add_argument("--pilot", choices=("policy", "expert"), default="policy",
                     help="expert: fly the privileged planning pilot (trainer/expert.py) as a reference instead")
+    ap.add_argument("--shield", choices=("config", "on", "off"), default="config",
+                    help="the safety filter (trainer/shield.py): as the checkpoint's config says, or forced on/off")
     ap.add_argument("--max-episode-s", type=float, default=None, help="time limit (default: the training one)")
     return ap.parse_args(argv)
 
@@ -221,7 +233,6 @@ def evaluate(args: argparse.Namespace) -> dict[str, Any]:
                 extra["layout_file"] = args.layout
             sim_cfg = make_sim_config(n_env, args.seed * 101 + m_idx, task, wind_source="none", **extra)
             if args.max_episode_s is not None:
-                import dataclasses
                 sim_cfg = dataclasses.replace(sim_cfg, task=sim_task(task, args.max_episode_s))
             env = make_env(sim_cfg, wind=wind)
             try:
@@ -229,6 +240,9 @@ def evaluate(args: argparse.Namespace) -> dict[str, Any]:
                     actor = ExpertPilot(env)
                 else:
                     actor, cfg = load_actor(args.checkpoint, env.get_observations())
+                shield = shield_config(args.shield, cfg)
+                if shield.enabled:
+                    env = ShieldedEnv(env, shield)
                 max_steps = (n_ep // n_env + 2) * int(env.max_episode_length) + 10
                 budget = max(0, (args.plots * n_ep + args.episodes - 1) // args.episodes)
                 recs, tr = run_mode(actor, env, n_ep, budget, max_steps, bar)
@@ -259,7 +273,8 @@ def evaluate(args: argparse.Namespace) -> dict[str, Any]:
         for m in plan if m != "none" for le in (True, False)}
     save_json_atomic(out / "eval.json", {
         **summary, "by_wind_mode": by_mode, "by_inlet_speed": by_speed, "args": vars(args), "wall_s": time.monotonic() - t0,
-        "train_config": cfg.to_json_dict() if cfg else None, "episodes_detail": records})
+        "train_config": cfg.to_json_dict() if cfg else None,
+        "shield": dataclasses.asdict(shield_config(args.shield, cfg)), "episodes_detail": records})
     return summary
 
 

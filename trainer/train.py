@@ -56,6 +56,8 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     ap.add_argument("--start-phase", type=int, choices=(1, 2, 3, 4), default=None)
     ap.add_argument("--imitation-iterations", type=int, default=None,
                     help="DAgger warm-start iterations before PPO (new runs; 0 = pure PPO as in the paper)")
+    ap.add_argument("--shield", choices=("on", "off"), default=None,
+                    help="the safety filter of trainer/shield.py (default: the config's / the checkpoint's)")
     ap.add_argument("--export", action="store_true", help=f"copy the final checkpoint to {POLICY_PATH}")
     ap.add_argument("--no-progress", action="store_true", help="no tqdm bar (logs only)")
     return ap.parse_args(argv)
@@ -93,6 +95,8 @@ def resolve_config(args: argparse.Namespace) -> tuple[TrainConfig, Path, Path | 
     changes["wind"] = wind
     if args.imitation_iterations is not None:
         changes["imitation"] = dataclasses.replace(cfg.imitation, iterations=args.imitation_iterations)
+    if args.shield is not None:
+        changes["shield"] = dataclasses.replace(cfg.shield, enabled=args.shield == "on")
     if args.start_phase is not None and resume_path is None:
         changes["curriculum"] = dataclasses.replace(cfg.curriculum, start_phase=args.start_phase)
     return cfg.replace(**changes), run_dir, resume_path
@@ -170,7 +174,7 @@ def run(args: argparse.Namespace) -> int:
                 from trainer.curriculum import task_for_phase
                 sim_cfg = make_sim_config(cfg.num_envs, cfg.seed + done_its, task_for_phase(phase, 0, cfg.curriculum),
                                           wind_source="none", overrides=cfg.sim_overrides)
-                env = make_env(sim_cfg, wind=wind_src)
+                env = make_env(sim_cfg, wind=wind_src, shield=cfg.shield)
                 try:
                     runner = CurriculumRunner(
                         env, cfg, run_dir, apply_task=lambda t, e=env: e.set_task(

@@ -24,6 +24,12 @@ Channels (see :func:`input_channels`):
 * direction: two constant channels cos(theta), sin(theta) (exact for any angle, rotate like a vector under the
   square's symmetries), plus the streamwise coordinate ((x - centre) . d) / L, which tells the network how far a
   cell is from the inlet.
+* optional ray channels (``RAY_CHANNELS``, chosen per model by ``ModelConfig.channels``): the distance from a
+  cell centre to the first building cell along the wind direction d, measured upstream (-d: the sheltering
+  building, what a wake needs), downstream (+d), to the left (d turned +90 deg) and to the right, capped at
+  ``RAY_MAX_M`` (no building within reach, or the district edge first) and divided by it; 0 in solid cells.
+  Why: a wake or a street-canyon jet is set by the building upstream of a cell and by the cross-wind gap, which
+  a small network learns slowly from the SDFs alone (measured in docs/ARCHITECTURE.md).
 """
 
 from __future__ import annotations
@@ -38,6 +44,10 @@ SIDE_TOL = 0.02
 """|d.n| threshold of the CFD set-up: inlet where d.n < -0.02, outlet where d.n > 0.02, slip otherwise."""
 CHANNELS = ("lab_building", "lab_air", "lab_wall", "lab_inlet", "lab_outlet", "sdf1", "sdf2", "cos", "sin", "stream")
 N_CHANNELS = len(CHANNELS)
+RAY_CHANNELS = ("ray_up", "ray_down", "ray_left", "ray_right")
+ALL_CHANNELS = CHANNELS + RAY_CHANNELS
+RAY_MAX_M = 320.0
+RAY_STEP_CELLS = 0.5
 SIDE_NORMALS = {"west": (-1.0, 0.0), "east": (1.0, 0.0), "south": (0.0, -1.0), "north": (0.0, 1.0)}
 
 
@@ -129,14 +139,66 @@ def sdf_channels(layout: Layout, solid: np.ndarray) -> tuple[np.ndarray, np.ndar
     return sign * dist, sign * l2
 
 
+def ray_distances_m(solid: np.ndarray, direction: np.ndarray, dx_m: float, max_m: float = RAY_MAX_M) -> np.ndarray:
+    """(n, n) float32 distance (m) from each cell centre along the unit ``direction`` (x, y) to the first solid
+    cell: samples at (k - 1/2) h, h = ``RAY_STEP_CELLS`` cells, the distance reported as (k - 1) h (exact for
+    an axis-aligned ray to a cell face, within h otherwise); ``max_m`` when none is met within ``max_m`` or the
+    ray leaves the grid first; 0 in solid cells."""
+    n = solid.shape[0]
+    s = solid.astype(bool)
+    dist = np.full(n * n, max_m, dtype=np.float32)
+    dist[s.reshape(-1)] = 0.0
+    iy, ix = np.divmod(np.nonzero(~s.reshape(-1))[0], n)
+    todo = iy * n + ix
+    cx, cy = ix + 0.5, iy + 0.5
+    flat = s.reshape(-1)
+    h = RAY_STEP_CELLS
+    for k in range(1, int(max_m / (h * dx_m)) + 2):
+        t = (k - 0.5) * h       # samples between cell faces (never on one): the same from either side
+        jx = np.floor(cx + t * direction[0]).astype(np.int64)
+        jy = np.floor(cy + t * direction[1]).astype(np.int64)
+        inside = (jx >= 0) & (jx < n) & (jy >= 0) & (jy < n)
+        hit = np.zeros(todo.shape, dtype=bool)
+        hit[inside] = flat[jy[inside] * n + jx[inside]]
+        dist[todo[hit]] = min((k - 1) * h * dx_m, max_m)
+        keep = inside & ~hit
+        if not keep.any():
+            break
+        todo, cx, cy = todo[keep], cx[keep], cy[keep]
+    return dist.reshape(n, n)
+
+
+def ray_channels(solid: np.ndarray, wind: WindCondition, dx_m: float) -> np.ndarray:
+    """(4, n, n) float32: the ``RAY_CHANNELS`` (upstream, downstream, left, right distances / ``RAY_MAX_M``)."""
+    d = wind.unit_vector()
+    dirs = (-d, d, np.array([-d[1], d[0]]), np.array([d[1], -d[0]]))
+    return np.stack([ray_distances_m(solid, e, dx_m) / RAY_MAX_M for e in dirs]).astype(np.float32)
+
+
 def input_channels(layout: Layout, wind: WindCondition, n: int = 128,
-                   solid: np.ndarray | None = None) -> np.ndarray:
-    """(N_CHANNELS, n, n) float32 network input (order: ``CHANNELS``). Distances are divided by L.
+                   solid: np.ndarray | None = None, channels: tuple[str, ...] = CHANNELS) -> np.ndarray:
+    """(len(channels), n, n) float32 network input in the order of ``channels`` (``CHANNELS``, optionally
+    followed by ``RAY_CHANNELS``). Distances are divided by L (rays by ``RAY_MAX_M``).
 
     ``solid`` may be passed (e.g. the mask stored with a CFD case); by default :func:`solid_mask`.
     """
+    check_channels(channels)
     if solid is None:
         solid = solid_mask(layout, n)
+    base = _base_channels(layout, wind, n, solid)
+    if len(channels) == N_CHANNELS:
+        return base
+    return np.concatenate([base, ray_channels(solid, wind, layout.district_size_m / n)])
+
+
+def check_channels(channels: tuple[str, ...]) -> None:
+    """The supported channel lists: ``CHANNELS`` or ``ALL_CHANNELS``."""
+    if tuple(channels) not in (CHANNELS, ALL_CHANNELS):
+        raise ValueError(f"input channels {list(channels)} are not supported; use {list(CHANNELS)} or that list "
+                         f"followed by {list(RAY_CHANNELS)}")
+
+
+def _base_channels(layout: Layout, wind: WindCondition, n: int, solid: np.ndarray) -> np.ndarray:
     L = layout.district_size_m
     lab = region_labels(solid, wind)
     sdf1, sdf2 = sdf_channels(layout, solid)

@@ -29,12 +29,11 @@ def superposition_field(model: Surrogate, layout: Layout, wind: WindCondition, b
     singles = [Layout(layout.buildings_m[i:i + 1], None, layout.district_size_m) for i in range(layout.n_buildings)]
     for i in range(0, len(singles), batch):
         chunk = singles[i:i + batch]
-        x, air = model.prepare(chunk, [unit] * len(chunk))
-        out = model.predict_normalised(x, air)
+        out, air = model.predict_world_normalised(chunk, [unit] * len(chunk))
         # outside its own building a single-building field's disturbance is u_b - d; inside it, the building
         # itself: the full-layout mask below zeroes those cells
-        sx += (out[:, 0] - d[0] * air[:, 0].numpy()).sum(axis=0)
-        sy += (out[:, 1] - d[1] * air[:, 0].numpy()).sum(axis=0)
+        sx += (out[:, 0] - d[0] * air).sum(axis=0)
+        sy += (out[:, 1] - d[1] * air).sum(axis=0)
     air_full = solid_mask(layout, n) == 0
     s = wind.speed_ms
     ux = np.where(air_full, (d[0] + sx) * s, 0.0).astype(np.float32)

@@ -64,3 +64,20 @@ def transform_layout(layout: Layout, s: int) -> Layout:
     for _ in range(k):
         b = np.stack([L - b[:, 3], b[:, 0], L - b[:, 1], b[:, 2]], axis=1)
     return Layout(b.reshape(-1, 4), layout.heights_m, L)
+
+
+def inverse_symmetry(s: int) -> int:
+    """The symmetry undoing ``s``: a quarter-turn k by 4 - k; a mirror followed by a turn is its own inverse."""
+    k, mirror = _split(s)
+    return s if mirror else (4 - k) % 4
+
+
+def canonical_symmetry(angle_deg: float) -> int:
+    """The symmetry that turns the wind direction ``angle_deg`` into [0, 45] deg (the lowest index on ties).
+
+    A model trained in this canonical frame sees every flow arrive from the west / south-west; any other
+    direction is moved there, predicted, and moved back (``wind_server.surrogate.inference``)."""
+    for s in range(N_SYMMETRIES):
+        if transform_angle(angle_deg, s) <= 45.0 + 1e-9:
+            return s
+    raise AssertionError(f"no symmetry maps {angle_deg} deg into [0, 45]")   # unreachable: D4 covers the circle

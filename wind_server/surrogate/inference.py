@@ -20,7 +20,9 @@ import torch
 
 from protocol.layout import Layout, WindCondition
 from protocol.schemas import WindField
-from wind_server.geometry import CHANNELS, input_channels, solid_mask
+from wind_server.data.augment import (canonical_symmetry, inverse_symmetry, transform_layout, transform_scalar,
+                                     transform_vector, transform_wind)
+from wind_server.geometry import check_channels, input_channels, solid_mask
 from wind_server.surrogate.model import ModelConfig, SurrogateNet
 
 DEFAULT_CHECKPOINT = Path(__file__).resolve().parents[2] / "checkpoints" / "wind_surrogate.pt"
@@ -49,22 +51,60 @@ class Surrogate:
         blob = torch.load(path, map_location="cpu", weights_only=True)
         if not isinstance(blob, dict) or blob.get("format") != "windsar-surrogate-v1":
             raise ValueError(f"{path}: not a windsar-surrogate-v1 checkpoint")
-        if list(blob["channels"]) != list(CHANNELS):
-            raise ValueError(f"{path}: input channels {blob['channels']} differ from this code's {CHANNELS}; retrain")
-        net = SurrogateNet(ModelConfig.from_json_dict(blob["model_config"]))
+        channels = tuple(blob["channels"])
+        try:
+            check_channels(channels)
+            cfg = ModelConfig.from_json_dict(blob["model_config"])
+        except ValueError as e:
+            raise ValueError(f"{path}: {e}; retrain the surrogate with this code") from e
+        if cfg.channels != channels:
+            raise ValueError(f"{path}: channels {list(channels)} differ from its model_config's {list(cfg.channels)}")
+        net = SurrogateNet(cfg)
         net.load_state_dict(blob["state_dict"])
         return Surrogate(net, source=str(path))
 
+    def frames(self, winds: Sequence[WindCondition]) -> list[int]:
+        """Per case the symmetry into the network's frame: the canonical one (wind in [0, 45] deg) for a model
+        trained with ``ModelConfig.canonical``, else 0 (the identity)."""
+        if not self.net.net.cfg.canonical:
+            return [0] * len(winds)
+        return [canonical_symmetry(w.angle_deg) for w in winds]
+
     def prepare(self, layouts: Sequence[Layout], winds: Sequence[WindCondition]) -> tuple[torch.Tensor, torch.Tensor]:
-        """Inputs (B, C, N, N) and air masks (B, 1, N, N) for the cases."""
+        """Inputs (B, C, N, N) and air masks (B, 1, N, N) for the cases, in the network's frame (``frames``)."""
         if len(layouts) != len(winds):
             raise ValueError(f"predict: {len(layouts)} layouts but {len(winds)} winds; give one wind per layout")
         xs, airs = [], []
-        for lay, w in zip(layouts, winds):
+        for lay, w, s in zip(layouts, winds, self.frames(winds)):
             solid = solid_mask(lay, self.n)
-            xs.append(input_channels(lay, w, self.n, solid=solid))
+            if s:
+                lay, w, solid = transform_layout(lay, s), transform_wind(w, s), transform_scalar(solid, s)
+            xs.append(input_channels(lay, w, self.n, solid=solid, channels=self.net.net.cfg.channels))
             airs.append((solid == 0).astype(np.float32)[None])
         return torch.from_numpy(np.stack(xs)), torch.from_numpy(np.stack(airs))
+
+    @staticmethod
+    def to_world(out: np.ndarray, frames: Sequence[int]) -> np.ndarray:
+        """Network-frame outputs (B, 3, N, N) moved back to the district frame (inverse of ``frames``)."""
+        res = np.empty_like(out)
+        for i, s in enumerate(frames):
+            if s == 0:
+                res[i] = out[i]
+                continue
+            inv = inverse_symmetry(s)
+            res[i, 0], res[i, 1] = transform_vector(out[i, 0], out[i, 1], inv)
+            res[i, 2] = transform_scalar(out[i, 2], inv)
+        return res
+
+    def predict_world_normalised(self, layouts: Sequence[Layout], winds: Sequence[WindCondition],
+                                 ) -> tuple[np.ndarray, np.ndarray]:
+        """(B, 3, N, N) u_x/U_in, u_y/U_in, p/U_in^2 and the air masks (B, N, N), both in the district frame."""
+        x, air = self.prepare(layouts, winds)
+        frames = self.frames(winds)
+        out = self.to_world(self.predict_normalised(x, air), frames)
+        air_w = np.stack([transform_scalar(air[i, 0].numpy(), inverse_symmetry(s)) if s else air[i, 0].numpy()
+                          for i, s in enumerate(frames)])
+        return out, air_w
 
     def predict_normalised(self, x: torch.Tensor, air: torch.Tensor) -> np.ndarray:
         """(B, 3, N, N) u_x/U_in, u_y/U_in, p/U_in^2 for prepared inputs; sets ``last_model_ms``."""
@@ -78,8 +118,7 @@ class Surrogate:
         """One WindField per case: ux, uy in m/s (0 in solid), p in m^2/s^2, model "surrogate"."""
         if not layouts:
             return []
-        x, air = self.prepare(layouts, winds)
-        out = self.predict_normalised(x, air)
+        out, _ = self.predict_world_normalised(layouts, winds)
         per_case_ms = self.last_model_ms / len(layouts)
         fields = []
         for i, (lay, w) in enumerate(zip(layouts, winds)):

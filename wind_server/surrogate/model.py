@@ -7,10 +7,12 @@ caller's mask (:meth:`UNet.forward` takes ``air`` (B, 1, N, N) and multiplies). 
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 import torch
 from torch import nn
+
+from wind_server.geometry import ALL_CHANNELS, CHANNELS, check_channels
 
 
 @dataclass(frozen=True)
@@ -23,11 +25,28 @@ class ModelConfig:
     convs_per_level: int = 2
     label_encoding: str = "onehot"  # "onehot": 5 label channels; "scaled": one channel label / 4
     norm: str = "group"          # "group": GroupNorm(4) after every conv; "none": plain conv + GELU (v0.1 model)
+    channels: tuple[str, ...] = CHANNELS   # the input channels (wind_server.geometry); ALL_CHANNELS adds rays
+    canonical: bool = False      # trained in the canonical frame (wind moved into [0, 45] deg by a symmetry)
+
+    def __post_init__(self) -> None:
+        check_channels(self.channels)
+        if self.in_channels != len(self.channels):
+            raise ValueError(f"ModelConfig.in_channels={self.in_channels} but {len(self.channels)} channels "
+                             f"{list(self.channels)}; use ModelConfig.for_channels")
+
+    @staticmethod
+    def for_channels(rays: bool, **kw: object) -> "ModelConfig":
+        """A config with the base channels, or with the ray channels added (``rays``)."""
+        ch = ALL_CHANNELS if rays else CHANNELS
+        return ModelConfig(in_channels=len(ch), channels=ch, **kw)  # type: ignore[arg-type]
 
     @staticmethod
     def from_json_dict(d: dict) -> "ModelConfig":
-        """From a checkpoint's ``model_config``; checkpoints written before ``norm`` existed had none."""
-        return ModelConfig(**{"norm": "none", **d})
+        """From a checkpoint's ``model_config``; checkpoints written before ``norm`` / ``channels`` existed had
+        no norm and the base channels."""
+        d = {"norm": "none", **d}
+        d["channels"] = tuple(d.get("channels", CHANNELS))
+        return ModelConfig(**d)
 
 
 NORMS = ("group", "none")
@@ -50,12 +69,13 @@ def _block(c_in: int, c_out: int, n_conv: int, norm: str = "group") -> nn.Sequen
 class UNet(nn.Module):
     """Encoder (conv blocks + 2x2 max-pool) and decoder (bilinear up-sampling + skip concat + conv block)."""
 
-    def __init__(self, cfg: ModelConfig) -> None:
+    def __init__(self, cfg: ModelConfig, in_channels: int | None = None) -> None:
         super().__init__()
         self.cfg = cfg
+        self.in_channels = cfg.in_channels if in_channels is None else in_channels
         ch = [min(cfg.base_channels * 2 ** i, cfg.max_channels) for i in range(cfg.depth + 1)]
         self.enc = nn.ModuleList()
-        c_prev = cfg.in_channels
+        c_prev = self.in_channels
         for c in ch:
             self.enc.append(_block(c_prev, c, cfg.convs_per_level, cfg.norm))
             c_prev = c
@@ -94,7 +114,7 @@ class SurrogateNet(nn.Module):
         if cfg.label_encoding not in ("onehot", "scaled"):
             raise ValueError(f"label_encoding must be 'onehot' or 'scaled', got {cfg.label_encoding!r}")
         n_net = cfg.in_channels - 4 if cfg.label_encoding == "scaled" else cfg.in_channels
-        self.net = UNet(replace(cfg, in_channels=n_net))
+        self.net = UNet(cfg, in_channels=n_net)
         self.register_buffer("in_mean", torch.zeros(cfg.in_channels))
         self.register_buffer("in_std", torch.ones(cfg.in_channels))
         self.register_buffer("out_std", torch.ones(cfg.out_channels))
@@ -107,7 +127,7 @@ class SurrogateNet(nn.Module):
 
     def forward(self, x: torch.Tensor, air: torch.Tensor) -> torch.Tensor:
         xn = (x - self.in_mean.view(1, -1, 1, 1)) / self.in_std.view(1, -1, 1, 1)
-        if self.net.cfg.in_channels != x.shape[1]:  # scaled labels: sum_k k * onehot_k / 4
+        if self.net.in_channels != x.shape[1]:  # scaled labels: sum_k k * onehot_k / 4
             lab = (xn[:, :5] * self._label_values.view(1, 5, 1, 1)).sum(dim=1, keepdim=True)
             xn = torch.cat([lab, xn[:, 5:]], dim=1)
         return self.net(xn) * self.out_std.view(1, -1, 1, 1) * air

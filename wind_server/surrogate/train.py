@@ -27,7 +27,7 @@ from wind_server.data.cases import Case
 from wind_server.data.dataset import build_tensors
 from wind_server.data.splits import SplitConfig, make_split, save_split
 from wind_server.data.store import load_all_cases
-from wind_server.geometry import CHANNELS, N_LABELS
+from wind_server.geometry import N_LABELS
 from wind_server.surrogate.losses import LOSSES, loss_fn, rel_l2_velocity
 from wind_server.surrogate.model import ModelConfig, SurrogateNet, count_parameters
 
@@ -51,12 +51,13 @@ class TrainConfig:
     max_train_cases: int = 0          # 0 = all (small values for tests)
 
 
-def _normalisation(x: torch.Tensor, y: torch.Tensor, air: torch.Tensor) -> tuple[torch.Tensor, ...]:
+def _normalisation(x: torch.Tensor, y: torch.Tensor, air: torch.Tensor, channels: tuple[str, ...],
+                   ) -> tuple[torch.Tensor, ...]:
     """Per-channel input mean/std (labels and cos/sin left as they are) and target std over air cells."""
     c = x.shape[1]
     mean, std = torch.zeros(c), torch.ones(c)
     for k in range(c):
-        if k >= N_LABELS and CHANNELS[k] not in ("cos", "sin"):
+        if k >= N_LABELS and channels[k] not in ("cos", "sin"):
             mean[k], std[k] = x[:, k].mean(), x[:, k].std().clamp_min(1e-6)
     m = air.expand_as(y).bool()
     out_std = torch.stack([y[:, k][m[:, k]].std() for k in range(y.shape[1])])
@@ -86,11 +87,11 @@ def export(net: SurrogateNet, mcfg: ModelConfig, tcfg: TrainConfig, meta: dict, 
     """Write the model-only checkpoint (loadable with weights_only=True) and its JSON beside it."""
     path.parent.mkdir(parents=True, exist_ok=True)
     blob = {"format": "windsar-surrogate-v1", "model_config": asdict(mcfg), "state_dict": net.state_dict(),
-            "channels": list(CHANNELS)}
+            "channels": list(mcfg.channels)}
     tmp = path.with_suffix(".tmp")
     torch.save(blob, tmp)
     tmp.replace(path)
-    info = {"model_config": asdict(mcfg), "train_config": asdict(tcfg), "channels": list(CHANNELS),
+    info = {"model_config": asdict(mcfg), "train_config": asdict(tcfg), "channels": list(mcfg.channels),
             "normalisation": {"in_mean": net.in_mean.tolist(), "in_std": net.in_std.tolist(),
                               "out_std": net.out_std.tolist(),
                               "targets": "u_x/U_in, u_y/U_in, p/U_in^2 (Reynolds independence)"},
@@ -131,11 +132,11 @@ def train(tcfg: TrainConfig, mcfg: ModelConfig, resume: bool, ckpt: Path, state_
         parts = {p: _select(cases, names[p]) for p in ("train", "val")}
     if not parts["train"] or not parts["val"]:
         raise ValueError(f"need training and validation layouts, got {len(parts['train'])} / {len(parts['val'])}")
-    xtr, ytr, atr = build_tensors(parts["train"])
-    xva, yva, ava = build_tensors(parts["val"])
+    xtr, ytr, atr = build_tensors(parts["train"], channels=mcfg.channels, canonical=mcfg.canonical)
+    xva, yva, ava = build_tensors(parts["val"], channels=mcfg.channels, canonical=mcfg.canonical)
     net = SurrogateNet(mcfg)
     if state is None:
-        net.set_normalisation(*_normalisation(xtr, ytr, atr))
+        net.set_normalisation(*_normalisation(xtr, ytr, atr, mcfg.channels))
     net = net.to(memory_format=torch.channels_last)
     opt = torch.optim.AdamW(net.parameters(), lr=tcfg.lr, weight_decay=tcfg.weight_decay)
     steps_per_epoch = math.ceil(xtr.shape[0] / tcfg.batch_size)
@@ -204,7 +205,9 @@ def train(tcfg: TrainConfig, mcfg: ModelConfig, resume: bool, ckpt: Path, state_
             "data": {p: len(v) for p, v in names.items()},
             "layouts": {p: len({c.layout_key for c in parts[p]}) for p in parts},
             "split_file": "data/wind_split.json", "samples_per_epoch": int(xtr.shape[0]),
-            "augmentation": "8 dihedral symmetries of the square per case", "cases": names}
+            "augmentation": ("none: each case in its canonical frame (wind in [0, 45] deg), the model is "
+                             "equivariant by construction" if mcfg.canonical else
+                             "8 dihedral symmetries of the square per case"), "cases": names}
     export(export_net, mcfg, tcfg, meta, ckpt)
     return {"epochs_done": epoch, "best_val_rel_l2": best, "train_seconds": round(train_s, 1),
             "finished": epoch >= tcfg.epochs, "checkpoint": str(ckpt)}
@@ -226,6 +229,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--depth", type=int, default=m.depth)
     ap.add_argument("--norm", choices=["group", "none"], default=m.norm)
     ap.add_argument("--label-encoding", choices=["onehot", "scaled"], default=m.label_encoding)
+    ap.add_argument("--rays", action="store_true", help="add the ray-distance input channels (geometry.RAY_CHANNELS)")
+    ap.add_argument("--canonical", action="store_true",
+                    help="train in the canonical frame (wind turned into [0, 45] deg; one sample per case)")
     ap.add_argument("--max-train-cases", type=int, default=0)
     ap.add_argument("--checkpoint", type=Path, default=DEFAULT_CKPT)
     ap.add_argument("--state", type=Path, default=DEFAULT_STATE)
@@ -233,7 +239,8 @@ def main(argv: list[str] | None = None) -> int:
     a = ap.parse_args(argv)
     tcfg = TrainConfig(epochs=a.epochs, batch_size=a.batch_size, lr=a.lr, loss=a.loss, threads=a.threads,
                        chunk_minutes=a.chunk_minutes, max_train_cases=a.max_train_cases)
-    mcfg = ModelConfig(base_channels=a.base_channels, depth=a.depth, label_encoding=a.label_encoding, norm=a.norm)
+    mcfg = ModelConfig.for_channels(a.rays, base_channels=a.base_channels, depth=a.depth,
+                                    label_encoding=a.label_encoding, norm=a.norm, canonical=a.canonical)
     if a.more_epochs and not a.resume:
         ap.error("--more-epochs extends a saved run: use it with --resume")
     print(json.dumps(train(tcfg, mcfg, a.resume, a.checkpoint, a.state, a.dirs, a.more_epochs)))
