@@ -12,6 +12,7 @@ the district size, so another district size is accepted (the training data are a
 from __future__ import annotations
 
 import time
+import warnings
 from pathlib import Path
 from typing import Sequence
 
@@ -32,11 +33,18 @@ GRID_N = 128
 class Surrogate:
     """A loaded surrogate network (CPU, inference mode). ``last_model_ms``: model time of the last predict()."""
 
-    def __init__(self, net: SurrogateNet, n: int = GRID_N, source: str = "") -> None:
+    def __init__(self, net: SurrogateNet, n: int = GRID_N, source: str = "", freeze: bool = True) -> None:
         self.net = net.eval().to(memory_format=torch.channels_last)
         self.n = n
         self.source = source
         self.last_model_ms = 0.0
+        self._run = self.net
+        if freeze:   # a frozen TorchScript trace: ~10-20 % faster at batch 1 on one CPU thread (measured), same output
+            c = self.net.in_mean.shape[0]
+            ex = (torch.zeros(1, c, n, n).contiguous(memory_format=torch.channels_last), torch.ones(1, 1, n, n))
+            with torch.inference_mode(), warnings.catch_warnings():
+                warnings.filterwarnings("ignore", category=torch.jit.TracerWarning)   # the label-encoding branch
+                self._run = torch.jit.freeze(torch.jit.trace(self.net, ex))
 
     @staticmethod
     def load(path: str | Path = DEFAULT_CHECKPOINT, threads: int | None = None) -> "Surrogate":
@@ -110,7 +118,7 @@ class Surrogate:
         """(B, 3, N, N) u_x/U_in, u_y/U_in, p/U_in^2 for prepared inputs; sets ``last_model_ms``."""
         t0 = time.perf_counter()
         with torch.inference_mode():
-            out = self.net(x.contiguous(memory_format=torch.channels_last), air).numpy()
+            out = self._run(x.contiguous(memory_format=torch.channels_last), air).numpy()
         self.last_model_ms = (time.perf_counter() - t0) * 1e3
         return np.ascontiguousarray(out)
 

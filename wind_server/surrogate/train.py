@@ -223,10 +223,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--loss", choices=LOSSES, default=d.loss)
     ap.add_argument("--lr", type=float, default=d.lr)
     ap.add_argument("--batch-size", type=int, default=d.batch_size)
+    ap.add_argument("--weight-decay", type=float, default=d.weight_decay, help="AdamW decoupled weight decay")
     ap.add_argument("--threads", type=int, default=d.threads)
     ap.add_argument("--chunk-minutes", type=float, default=d.chunk_minutes)
     ap.add_argument("--base-channels", type=int, default=m.base_channels)
     ap.add_argument("--depth", type=int, default=m.depth)
+    ap.add_argument("--convs-per-level", type=int, default=m.convs_per_level, help="3x3 convs per U-Net level")
     ap.add_argument("--norm", choices=["group", "none"], default=m.norm)
     ap.add_argument("--label-encoding", choices=["onehot", "scaled"], default=m.label_encoding)
     ap.add_argument("--rays", action="store_true", help="add the ray-distance input channels (geometry.RAY_CHANNELS)")
@@ -237,9 +239,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--state", type=Path, default=DEFAULT_STATE)
     ap.add_argument("--dirs", nargs="*", type=Path, default=None, help="case folders (default: shared + generated)")
     a = ap.parse_args(argv)
-    tcfg = TrainConfig(epochs=a.epochs, batch_size=a.batch_size, lr=a.lr, loss=a.loss, threads=a.threads,
-                       chunk_minutes=a.chunk_minutes, max_train_cases=a.max_train_cases)
+    tcfg = TrainConfig(epochs=a.epochs, batch_size=a.batch_size, lr=a.lr, weight_decay=a.weight_decay, loss=a.loss,
+                       threads=a.threads, chunk_minutes=a.chunk_minutes, max_train_cases=a.max_train_cases)
     mcfg = ModelConfig.for_channels(a.rays, base_channels=a.base_channels, depth=a.depth,
+                                    convs_per_level=a.convs_per_level,
                                     label_encoding=a.label_encoding, norm=a.norm, canonical=a.canonical)
     if a.more_epochs and not a.resume:
         ap.error("--more-epochs extends a saved run: use it with --resume")
