@@ -49,6 +49,8 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     ap.add_argument("--no-start-server", action="store_true", help="never start a wind server; need a running one")
     ap.add_argument("--iterations", type=int, default=None, help="iterations in this invocation (default: to the "
                                                                   "config's max_iterations)")
+    ap.add_argument("--max-iterations", type=int, default=None,
+                    help="raise (or lower) the config's max_iterations, e.g. to continue a finished run")
     ap.add_argument("--max-minutes", type=float, default=None, help="stop cleanly (checkpoint) after this long")
     ap.add_argument("--num-envs", type=int, default=None)
     ap.add_argument("--steps-per-env", type=int, default=None)
@@ -85,6 +87,8 @@ def resolve_config(args: argparse.Namespace) -> tuple[TrainConfig, Path, Path | 
         changes["num_steps_per_env"] = args.steps_per_env
     if args.seed is not None:
         changes["seed"] = args.seed
+    if args.max_iterations is not None:
+        changes["max_iterations"] = args.max_iterations
     wind: WindConfig = cfg.wind
     if args.transfer:
         wind = dataclasses.replace(wind, transfer=args.transfer)
