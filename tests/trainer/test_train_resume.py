@@ -102,3 +102,15 @@ def test_ctrl_c_saves_and_exits(tmp_path: Path) -> None:
     meta = json.loads((run / "latest.json").read_text())
     assert meta["iteration"] >= 1
     assert "Ctrl-C" in out
+
+
+def test_max_iterations_extends_a_finished_run(tmp_path: Path) -> None:
+    run = tmp_path / "short"
+    assert train_main(TINY + ["--run-dir", str(run), "--max-iterations", "1"]) == 0
+    assert json.loads((run / "latest.json").read_text())["iteration"] == 1
+    assert train_main(TINY + ["--run-dir", str(run), "--resume"]) == 0          # nothing left: still 1
+    assert json.loads((run / "latest.json").read_text())["iteration"] == 1
+    assert train_main(TINY + ["--run-dir", str(run), "--resume", "--max-iterations", "2"]) == 0
+    meta = json.loads((run / "latest.json").read_text())
+    assert meta["iteration"] == 2 and meta["train_config"]["max_iterations"] == 2
+    assert meta["train_config"]["shield"]["enabled"]
