@@ -7,7 +7,7 @@ STAMP := .venv/.installed-$(shell sha1sum pyproject.toml | cut -c1-12)
 ZENOH_ENDPOINT ?= tcp/127.0.0.1:7447
 WIND_MODEL ?= surrogate
 TRAIN_ARGS ?=
-EVAL_ARGS ?= --episodes 200 --seed 7 --wind surrogate --out results/eval
+EVAL_ARGS ?= --episodes 200 --seed 7 --wind surrogate --out results/eval --plots 10
 
 .PHONY: setup system-deps up up-quick down test test-all bench bench-quick eval clean-run help
 

@@ -240,8 +240,10 @@ def quick_config(run_dir: str = "runs/quick") -> TrainConfig:
     """The documented ``--quick`` setting: 32 envs x 32 steps x 120 iterations (123 k samples): 80 DAgger
     iterations then 40 PPO, the same network at half width (128), phase 1 (still air; phase 2 would need 60 %
     success over 30 episodes and then uses the analytic wind model, so no surrogate checkpoint is needed).
-    Measured (`make up-quick`): 111 s wall; the mean episode reward climbs from about -9 (crashing at once) to
-    20-50 (heading for the target, avoiding the first buildings); crossing the district needs the full run."""
+    Measured (`make up-quick`, v0.3 with the safety filter on): 109 s wall; the student's phase-1 success over
+    its last 30 episodes reaches 0.6-0.7 by iteration ~45, the curriculum moves to phase 2 (analytic wind) and
+    success falls there as the wind starts (time-outs, no collisions); without the filter (v0.2) the mean reward
+    climbed from about -9 (crashing at once) to 20-50. Crossing the district in wind needs the full run."""
     return TrainConfig(
         num_envs=32, num_steps_per_env=32, max_iterations=120, save_every=10, run_dir=run_dir,
         model=ModelConfig(hidden_dims=(128, 128), conv_channels=16, rnn_hidden_dim=128),

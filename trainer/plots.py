@@ -48,7 +48,8 @@ def read_scalars(logdir: str | Path, tags: tuple[str, ...] = TAGS) -> dict[str, 
 JSONL_KEYS = {"mean_reward": "Train/mean_reward", "success_rate": "Metrics/success_rate",
               "collision_rate": "Metrics/collision_rate", "timeout_rate": "Metrics/timeout_rate",
               "out_of_bounds_rate": "Metrics/out_of_bounds_rate", "phase": "Curriculum/phase",
-              "window_success_rate": "Curriculum/window_success_rate", "wind_wait_s": "Wind/wait_s"}
+              "window_success_rate": "Curriculum/window_success_rate", "wind_wait_s": "Wind/wait_s",
+              "shield": "Safety/shield"}
 
 
 def read_metrics_jsonl(path: str | Path) -> dict[str, tuple[np.ndarray, np.ndarray]]:
@@ -147,6 +148,14 @@ def learning_curve(logdir: str | Path, out: str | Path, smooth: int = 10) -> Pat
             a.axvline(n_dagger, color="k", ls="--", lw=1)
         axes[0].text(n_dagger, 0.03, " DAgger | PPO ", transform=axes[0].get_xaxis_transform(), ha="center",
                      fontsize=8, bbox={"fc": "white", "ec": "none"})
+    if "Safety/shield" in s:      # the first iteration trained through the safety filter (trainer/shield.py)
+        x, y = s["Safety/shield"]
+        on = x[y > 0.5]
+        if len(on) and on[0] > 0:
+            for a in axes:
+                a.axvline(on[0], color="tab:gray", ls=":", lw=1.2)
+            axes[0].text(on[0], 0.10, " safety filter on ", transform=axes[0].get_xaxis_transform(),
+                         ha="center", fontsize=8, bbox={"fc": "white", "ec": "none"})
     method = "DAgger warm start, then PPO" if 0 < n_dagger <= last else ("DAgger" if n_dagger else "PPO")
     fig.suptitle(f"WindSAR LSTM policy training: {method} ({Path(logdir)})")
     fig.tight_layout()

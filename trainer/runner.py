@@ -180,7 +180,8 @@ class CurriculumRunner(OnPolicyRunner):
                      "learn_s": learn_s, "episodes": o.episodes, **o.rates(),
                      "window_success_rate": self.curriculum.success_rate,
                      "mean_reward": _mean(self.logger.rewbuffer), "samples_per_s":
-                         cfg.num_envs * cfg.num_steps_per_env / max(collect_s + learn_s, 1e-9)}
+                         cfg.num_envs * cfg.num_steps_per_env / max(collect_s + learn_s, 1e-9),
+                     "shield": bool(cfg.shield.enabled)}
                 self.last_metrics = m
                 if writer is not None:
                     writer.add_scalar("Curriculum/phase", phase, it)
