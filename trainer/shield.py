@@ -29,11 +29,11 @@ from typing import Any
 
 import torch
 
+from sim_server.observation import BOX_SCALE_M, DRIFT_SLICE, N_BOX, POS_SLICE
 from trainer.config import ShieldConfig
 
-BOX_SCALE_M = 100.0        # sim_server/observation.py BOX_SCALE_M
-VEL_START, POS_START, DRIFT_START = 75, 78, 81
-N_BOXES, N_VERTICES = 3, 8
+POS_START, DRIFT_START = POS_SLICE.start, DRIFT_SLICE.start
+N_BOXES, N_VERTICES = N_BOX, 8
 
 
 def box_rects_w(raw: torch.Tensor, district_m: float) -> tuple[torch.Tensor, torch.Tensor]:
