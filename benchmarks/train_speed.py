@@ -25,7 +25,7 @@ from typing import Any
 
 import torch
 
-from trainer.config import TrainConfig, save_json_atomic
+from trainer.config import ImitationConfig, TrainConfig, save_json_atomic
 from trainer.curriculum import task_for_phase
 from trainer.envs import make_env, make_sim_config
 from trainer.runner import CurriculumRunner
@@ -45,15 +45,16 @@ def _builtin_cfg(cfg: TrainConfig) -> dict[str, Any]:
     for key in ("actor", "critic"):
         m = rsl[key]
         m["class_name"] = "RNNModel"
-        m.pop("box_start")
-        m.pop("conv_channels")
+        for k in ("box_start", "conv_channels", "box_features", "edge_features"):   # the paper net's own keys
+            m.pop(k, None)
     return rsl
 
 
 def measure(n_envs: int, bc: BenchConfig, builtin: bool) -> dict[str, float]:
-    cfg = TrainConfig(num_envs=n_envs, num_steps_per_env=bc.num_steps_per_env, seed=bc.seed, save_every=10**9)
+    cfg = TrainConfig(num_envs=n_envs, num_steps_per_env=bc.num_steps_per_env, seed=bc.seed, save_every=10**9,
+                      imitation=ImitationConfig(iterations=0))      # PPO iterations (DAgger's are timed in TRAINING.md)
     task = task_for_phase(1, 0, cfg.curriculum)
-    env = make_env(make_sim_config(n_envs, bc.seed, task, wind_source="none"))
+    env = make_env(make_sim_config(n_envs, bc.seed, task, wind_source="none"), shield=cfg.shield)   # as train.py
     try:
         with tempfile.TemporaryDirectory() as tmp:
             runner = CurriculumRunner(env, cfg, tmp)
