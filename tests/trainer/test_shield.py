@@ -104,7 +104,6 @@ def _fly_straight(shield: ShieldConfig | None) -> list[str]:
     return [x or "running" for x in outcome]
 
 
-@pytest.mark.slow
 def test_straight_pilot_stops_colliding_with_the_filter() -> None:
     bare, safe = _fly_straight(None), _fly_straight(ON)
     assert bare.count("collision") >= 3, bare
