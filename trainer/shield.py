@@ -140,7 +140,6 @@ class ShieldedEnv:
         self.shield_cfg = cfg
         self.memory = FootprintMemory(env.num_envs, cfg.memory_steps, cfg.memory_keep)
         self._last = env.get_observations()["policy"]
-        self.interventions = 0.0        # share of the last step's envs whose command was changed
 
     def __getattr__(self, name: str) -> Any:
         return getattr(self._env, name)
@@ -160,9 +159,7 @@ class ShieldedEnv:
         cfg = self.shield_cfg
         self.memory.add(self._last, cfg.district_m)
         rects, ok = self.memory.nearest(self._last, cfg.district_m)
-        safe = shield_actions(self._last, actions, cfg, rects, ok)
-        self.interventions = float(((safe - clip_actions(actions)).abs().sum(dim=-1) > 1e-6).float().mean())
-        out = self._env.step(safe)
+        out = self._env.step(shield_actions(self._last, actions, cfg, rects, ok))
         self._last = out[0]["policy"]
         done = torch.nonzero(out[2] > 0).reshape(-1)
         if done.numel():
