@@ -161,6 +161,17 @@ def run_mode(actor: PaperLSTMPolicy, env: Any, n_episodes: int, plot_budget: int
     return records, trajs
 
 
+def parse_outcomes(text: str | None) -> tuple[str, ...]:
+    """``"timeout,collision"`` -> ("timeout", "collision"); raises ValueError naming an unknown outcome."""
+    if not text:
+        return ()
+    names = tuple(t.strip() for t in text.split(",") if t.strip())
+    bad = [n for n in names if n not in OUTCOMES]
+    if bad:
+        raise ValueError(f"--plot-outcomes: unknown outcome(s) {bad}; choose from {list(OUTCOMES)}")
+    return names
+
+
 def summarize(records: list[dict[str, Any]]) -> dict[str, Any]:
     n = len(records)
     rate = {o: sum(r["outcome"] == o for r in records) / n if n else float("nan") for o in OUTCOMES}
@@ -182,6 +193,9 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     ap.add_argument("--out", default="results", help="directory for eval.json and eval_traj_*.png")
     ap.add_argument("--num-envs", type=int, default=25, help="vectorised envs (episodes are split over them)")
     ap.add_argument("--plots", type=int, default=6, help="trajectory PNGs to write")
+    ap.add_argument("--plot-outcomes", default=None,
+                    help="plot only episodes with these outcomes, comma-separated (e.g. timeout,out_of_bounds): "
+                         "every trajectory is kept in memory and the first --plots matching ones are drawn")
     ap.add_argument("--wind-endpoint", default=DEFAULT_ENDPOINT)
     ap.add_argument("--pilot", choices=("policy", "expert"), default="policy",
                     help="expert: fly the privileged planning pilot (trainer/expert.py) as a reference instead")
@@ -205,6 +219,7 @@ def evaluate(args: argparse.Namespace) -> dict[str, Any]:
         plan = {"none": args.episodes}
     else:
         plan = split_episodes(args.episodes, PHASE4_CYCLE)
+    plot_outcomes = parse_outcomes(args.plot_outcomes)
     link = None
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -244,7 +259,7 @@ def evaluate(args: argparse.Namespace) -> dict[str, Any]:
                 if shield.enabled:
                     env = ShieldedEnv(env, shield)
                 max_steps = (n_ep // n_env + 2) * int(env.max_episode_length) + 10
-                budget = max(0, (args.plots * n_ep + args.episodes - 1) // args.episodes)
+                budget = n_ep if plot_outcomes else max(0, (args.plots * n_ep + args.episodes - 1) // args.episodes)
                 recs, tr = run_mode(actor, env, n_ep, budget, max_steps, bar)
             finally:
                 env.close()
@@ -259,6 +274,8 @@ def evaluate(args: argparse.Namespace) -> dict[str, Any]:
         if link is not None:
             link.close()
     summary = summarize(records)
+    if plot_outcomes:
+        trajs = [t for t in trajs if t["outcome"] in plot_outcomes]
     for k, t in enumerate(trajs[: args.plots]):
         path = np.asarray(t["path"])
         trajectory_plot(out / f"eval_traj_{k:02d}.png", t["buildings"], t["size"], [path], [t["outcome"]],

@@ -59,17 +59,18 @@ def load_store(path: Path = STORE_PATH) -> list[Case]:
     if not path.exists():
         return []
     with np.load(path, allow_pickle=False) as d:
-        n = int(d["n"])
-        solid = np.unpackbits(d["solid"], axis=-1, count=n).astype(np.uint8)
-        out = []
-        for i in range(len(d["names"])):
-            layout, _ = Layout.from_json_dict(json.loads(str(d["layouts"][i])))
-            out.append(Case(name=str(d["names"][i]), seed=int(d["seeds"][i]), layout=layout,
-                            wind=WindCondition(float(d["angle_deg"][i]), float(d["speed_ms"][i])),
-                            solid=solid[i], ux=d["ux"][i].astype(np.float32), uy=d["uy"][i].astype(np.float32),
-                            p=d["p"][i].astype(np.float32), source=f"store:{d['sources'][i]}",
-                            wall_time_s=float(d["wall_time_s"][i])))
-        return out
+        arr = {k: d[k] for k in d.files}     # each d[key] decompresses the whole member: read every one once
+    n = int(arr["n"])
+    solid = np.unpackbits(arr["solid"], axis=-1, count=n).astype(np.uint8)
+    out = []
+    for i in range(len(arr["names"])):
+        layout, _ = Layout.from_json_dict(json.loads(str(arr["layouts"][i])))
+        out.append(Case(name=str(arr["names"][i]), seed=int(arr["seeds"][i]), layout=layout,
+                        wind=WindCondition(float(arr["angle_deg"][i]), float(arr["speed_ms"][i])),
+                        solid=solid[i], ux=arr["ux"][i].astype(np.float32), uy=arr["uy"][i].astype(np.float32),
+                        p=arr["p"][i].astype(np.float32), source=f"store:{arr['sources'][i]}",
+                        wall_time_s=float(arr["wall_time_s"][i])))
+    return out
 
 
 def _case_id(c: Case) -> tuple:

@@ -49,6 +49,8 @@ class TrainConfig:
     chunk_minutes: float = 12.0
     save_minutes: float = 3.0
     max_train_cases: int = 0          # 0 = all (small values for tests)
+    pseudo: str = ""                  # npz of teacher-labelled districts (wind_server.surrogate.distill), "" = none
+    init_from: str = ""               # checkpoint whose weights (and model config) start the run, "" = random
 
 
 def _normalisation(x: torch.Tensor, y: torch.Tensor, air: torch.Tensor, channels: tuple[str, ...],
@@ -81,6 +83,22 @@ def _select(cases: list[Case], names: list[str]) -> list[Case]:
         raise FileNotFoundError(f"resume: {len(missing)} training cases of the saved run are gone "
                                 f"(e.g. {missing[0]}); start a fresh run without --resume")
     return [by[tuple(n)] for n in names]
+
+
+def _add_pseudo(path: str, mcfg: ModelConfig, x: torch.Tensor, y: torch.Tensor, air: torch.Tensor,
+                real: list[Case]) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, int]:
+    """Append the teacher-labelled districts of ``path`` (one sample each, in the network's frame) to the
+    training tensors; raises ValueError if a pseudo district equals a real layout (it could leak a test layout)."""
+    from wind_server.data.store import load_store
+    p = Path(path)
+    if not p.is_file():
+        raise FileNotFoundError(f"--pseudo {p}: no such file; make it with python -m wind_server.surrogate.distill")
+    pseudo = load_store(p)
+    clash = {c.layout_key for c in pseudo} & {c.layout_key for c in real}
+    if clash:
+        raise ValueError(f"--pseudo {p}: {len(clash)} districts equal CFD layouts (e.g. {sorted(clash)[0]})")
+    xp, yp, ap = build_tensors(pseudo, symmetries=(0,), channels=mcfg.channels, canonical=mcfg.canonical)
+    return torch.cat([x, xp]), torch.cat([y, yp]), torch.cat([air, ap]), len(pseudo)
 
 
 def export(net: SurrogateNet, mcfg: ModelConfig, tcfg: TrainConfig, meta: dict, path: Path) -> None:
@@ -133,9 +151,14 @@ def train(tcfg: TrainConfig, mcfg: ModelConfig, resume: bool, ckpt: Path, state_
     if not parts["train"] or not parts["val"]:
         raise ValueError(f"need training and validation layouts, got {len(parts['train'])} / {len(parts['val'])}")
     xtr, ytr, atr = build_tensors(parts["train"], channels=mcfg.channels, canonical=mcfg.canonical)
+    n_pseudo = 0
+    if tcfg.pseudo:
+        xtr, ytr, atr, n_pseudo = _add_pseudo(tcfg.pseudo, mcfg, xtr, ytr, atr, cases)
     xva, yva, ava = build_tensors(parts["val"], channels=mcfg.channels, canonical=mcfg.canonical)
     net = SurrogateNet(mcfg)
-    if state is None:
+    if state is None and tcfg.init_from:
+        net.load_state_dict(torch.load(tcfg.init_from, weights_only=True)["state_dict"])   # its normalisation too
+    elif state is None:
         net.set_normalisation(*_normalisation(xtr, ytr, atr, mcfg.channels))
     net = net.to(memory_format=torch.channels_last)
     opt = torch.optim.AdamW(net.parameters(), lr=tcfg.lr, weight_decay=tcfg.weight_decay)
@@ -205,6 +228,7 @@ def train(tcfg: TrainConfig, mcfg: ModelConfig, resume: bool, ckpt: Path, state_
             "data": {p: len(v) for p, v in names.items()},
             "layouts": {p: len({c.layout_key for c in parts[p]}) for p in parts},
             "split_file": "data/wind_split.json", "samples_per_epoch": int(xtr.shape[0]),
+            "pseudo_cases": n_pseudo, "pseudo_file": tcfg.pseudo or None, "init_from": tcfg.init_from or None,
             "augmentation": ("none: each case in its canonical frame (wind in [0, 45] deg), the model is "
                              "equivariant by construction" if mcfg.canonical else
                              "8 dihedral symmetries of the square per case"), "cases": names}
@@ -235,15 +259,23 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--canonical", action="store_true",
                     help="train in the canonical frame (wind turned into [0, 45] deg; one sample per case)")
     ap.add_argument("--max-train-cases", type=int, default=0)
+    ap.add_argument("--pseudo", default="", help="npz of teacher-labelled districts (python -m wind_server.surrogate.distill)")
+    ap.add_argument("--init-from", default="", help="start from this checkpoint's weights and model config")
     ap.add_argument("--checkpoint", type=Path, default=DEFAULT_CKPT)
     ap.add_argument("--state", type=Path, default=DEFAULT_STATE)
     ap.add_argument("--dirs", nargs="*", type=Path, default=None, help="case folders (default: shared + generated)")
     a = ap.parse_args(argv)
     tcfg = TrainConfig(epochs=a.epochs, batch_size=a.batch_size, lr=a.lr, weight_decay=a.weight_decay, loss=a.loss,
-                       threads=a.threads, chunk_minutes=a.chunk_minutes, max_train_cases=a.max_train_cases)
-    mcfg = ModelConfig.for_channels(a.rays, base_channels=a.base_channels, depth=a.depth,
-                                    convs_per_level=a.convs_per_level,
-                                    label_encoding=a.label_encoding, norm=a.norm, canonical=a.canonical)
+                       threads=a.threads, chunk_minutes=a.chunk_minutes, max_train_cases=a.max_train_cases,
+                       pseudo=a.pseudo, init_from=a.init_from)
+    if a.init_from:
+        if not Path(a.init_from).is_file():
+            ap.error(f"--init-from {a.init_from}: no such checkpoint")
+        mcfg = ModelConfig.from_json_dict(torch.load(a.init_from, weights_only=True)["model_config"])
+    else:
+        mcfg = ModelConfig.for_channels(a.rays, base_channels=a.base_channels, depth=a.depth,
+                                        convs_per_level=a.convs_per_level,
+                                        label_encoding=a.label_encoding, norm=a.norm, canonical=a.canonical)
     if a.more_epochs and not a.resume:
         ap.error("--more-epochs extends a saved run: use it with --resume")
     print(json.dumps(train(tcfg, mcfg, a.resume, a.checkpoint, a.state, a.dirs, a.more_epochs)))
