@@ -99,8 +99,9 @@ def split_episodes(n: int, modes: tuple[str, ...]) -> dict[str, int]:
 
 
 def run_mode(actor: PaperLSTMPolicy, env: Any, n_episodes: int, plot_budget: int, max_steps: int,
-             bar: tqdm) -> tuple[list[dict[str, Any]], list[dict[str, Any]]]:
-    """Fly ``n_episodes`` (fixed quota per env); returns (episode records, trajectory records for plots)."""
+             bar: tqdm, stochastic: bool = False) -> tuple[list[dict[str, Any]], list[dict[str, Any]]]:
+    """Fly ``n_episodes`` (fixed quota per env); returns (episode records, trajectory records for plots).
+    ``stochastic``: actions sampled from the policy's Gaussian (torch's global generator) instead of its mean."""
     k = env.num_envs
     quota = np.array([n_episodes // k + (1 if i < n_episodes % k else 0) for i in range(k)])
     done_count = np.zeros(k, np.int64)
@@ -130,7 +131,7 @@ def run_mode(actor: PaperLSTMPolicy, env: Any, n_episodes: int, plot_budget: int
             if steps >= max_steps:
                 raise RuntimeError(f"evaluation did not finish {n_episodes} episodes in {max_steps} steps; "
                                    "an episode should end by its time limit: check the sim's TaskConfig")
-            actions = actor(obs)
+            actions = actor(obs, stochastic_output=True) if stochastic else actor(obs)
             obs, _, dones, extras = env.step(actions)
             actor.reset(dones)
             steps += 1
@@ -201,12 +202,17 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
                     help="expert: fly the privileged planning pilot (trainer/expert.py) as a reference instead")
     ap.add_argument("--shield", choices=("config", "on", "off"), default="config",
                     help="the safety filter (trainer/shield.py): as the checkpoint's config says, or forced on/off")
+    ap.add_argument("--stochastic", action="store_true",
+                    help="sample actions from the policy's Gaussian (seeded by --seed) instead of flying its mean")
     ap.add_argument("--max-episode-s", type=float, default=None, help="time limit (default: the training one)")
     return ap.parse_args(argv)
 
 
 def evaluate(args: argparse.Namespace) -> dict[str, Any]:
     torch.set_num_threads(1)
+    torch.manual_seed(args.seed)
+    if args.stochastic and args.pilot != "policy":
+        raise ValueError("--stochastic samples the policy's actions; it does not apply to --pilot expert")
     if args.episodes < 1:
         raise ValueError(f"--episodes must be >= 1, got {args.episodes}")
     if args.pilot == "policy" and not Path(args.checkpoint).is_file():
@@ -260,7 +266,7 @@ def evaluate(args: argparse.Namespace) -> dict[str, Any]:
                     env = ShieldedEnv(env, shield)
                 max_steps = (n_ep // n_env + 2) * int(env.max_episode_length) + 10
                 budget = n_ep if plot_outcomes else max(0, (args.plots * n_ep + args.episodes - 1) // args.episodes)
-                recs, tr = run_mode(actor, env, n_ep, budget, max_steps, bar)
+                recs, tr = run_mode(actor, env, n_ep, budget, max_steps, bar, args.stochastic)
             finally:
                 env.close()
             for r in recs:
