@@ -47,3 +47,36 @@ def test_pseudo_cases_are_seeded_and_refuse_real_layouts(tiny_checkpoint: Path) 
     np.testing.assert_array_equal(a[1].ux, b[1].ux)
     with pytest.raises(ValueError, match="equals a CFD layout"):
         pseudo_cases(model, 1, seed0=123, exclude_keys={a[0].layout_key}, progress=False)
+
+
+def test_train_with_pseudo_cases_and_init_from(tiny_checkpoint: Path, tmp_path: Path) -> None:
+    """One epoch of the real training loop on 2 CFD cases (x 8 symmetries) + 2 pseudo districts, started from a
+    checkpoint: the samples add up, the start's normalisation is kept, and a pseudo file holding a CFD layout is
+    refused."""
+    import json
+
+    import torch
+
+    from wind_server.data.store import load_all_cases, save_store
+    from wind_server.surrogate.model import ModelConfig
+    from wind_server.surrogate.train import TrainConfig, train
+
+    model = Surrogate.load(tiny_checkpoint)
+    pseudo = tmp_path / "pseudo.npz"
+    save_store(pseudo_cases(model, 2, seed0=321, progress=False), pseudo)
+    blob = torch.load(tiny_checkpoint, weights_only=True)
+    mcfg = ModelConfig.from_json_dict(blob["model_config"])
+    tcfg = TrainConfig(epochs=1, max_train_cases=2, pseudo=str(pseudo), init_from=str(tiny_checkpoint), lr=1e-4)
+    ck = tmp_path / "student.pt"
+    res = train(tcfg, mcfg, False, ck, tmp_path / "state.pt")
+    assert res["epochs_done"] == 1
+    info = json.loads(ck.with_suffix(".json").read_text())
+    assert info["pseudo_cases"] == 2 and info["samples_per_epoch"] == 2 * 8 + 2
+    assert info["init_from"] == str(tiny_checkpoint)
+    np.testing.assert_allclose(info["normalisation"]["in_mean"], blob["state_dict"]["in_mean"].tolist())
+
+    leak = tmp_path / "leak.npz"
+    save_store([load_all_cases()[0]], leak)
+    with pytest.raises(ValueError, match="equal CFD layouts"):
+        train(TrainConfig(epochs=1, max_train_cases=2, pseudo=str(leak)), mcfg, False, tmp_path / "x.pt",
+              tmp_path / "xs.pt")

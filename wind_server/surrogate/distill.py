@@ -69,8 +69,8 @@ def pseudo_cases(model: Surrogate, n: int, seed0: int = SEED0, exclude_keys: set
     cases = []
     for i in tqdm(range(n), desc="pseudo labels (TTA8)", unit="case", disable=not progress):
         seed = seed0 + i
-        layout = random_layout(seed)
-        layout = Layout(buildings_m=np.round(layout.buildings_m, 6), district_size_m=layout.district_size_m)
+        full = random_layout(seed)
+        layout = Layout(buildings_m=full.buildings_m, district_size_m=full.district_size_m)   # 2D: no heights
         key = layout_key(layout)
         if exclude_keys and key in exclude_keys:
             raise ValueError(f"pseudo district of seed {seed} equals a CFD layout ({key}); choose another --seed0")
