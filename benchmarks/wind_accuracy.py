@@ -34,6 +34,7 @@ class AccuracyConfig:
     report_speed_ms: float = 10.0
     threads: int = 1      # 2 threads are slower beside the background CFD generator (benchmarks.wind_speed)
     seed: int = 0
+    precision: str = "auto"   # the service's default (wind_server.surrogate.inference.resolve_precision)
 
 
 def metrics(pred: list[tuple[np.ndarray, np.ndarray]], truth: list, cfg: AccuracyConfig) -> dict:
@@ -59,8 +60,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--checkpoint", default=AccuracyConfig.checkpoint)
     ap.add_argument("--out", default=str(ROOT / "results" / "wind_accuracy.json"),
                     help="JSON path; the PNG goes beside it with the same stem")
+    ap.add_argument("--precision", choices=("auto", "fp32", "bf16"), default=AccuracyConfig.precision)
     a = ap.parse_args(argv)
-    cfg = AccuracyConfig(checkpoint=a.checkpoint, quick=a.quick)
+    cfg = AccuracyConfig(checkpoint=a.checkpoint, quick=a.quick, precision=a.precision)
 
     import torch
     from tqdm import tqdm
@@ -76,7 +78,7 @@ def main(argv: list[str] | None = None) -> int:
 
     torch.manual_seed(cfg.seed)
     model = Surrogate.load(ROOT / cfg.checkpoint if not Path(cfg.checkpoint).is_absolute() else cfg.checkpoint,
-                           threads=cfg.threads)
+                           threads=cfg.threads, precision=cfg.precision)
     test = [c for c in load_all_cases() if assign_split(c.layout_key) == "test"]
     if not test:
         print("wind_accuracy: no test layouts in the data", file=sys.stderr)
@@ -125,6 +127,7 @@ def main(argv: list[str] | None = None) -> int:
                    for k, r in res.items()},
         "test_case_names": sorted({c.name for c in test}),
         "config": asdict(cfg),
+        "precision": model.precision,
         "checkpoint_json": json.loads((Path(model.source).with_suffix(".json")).read_text()).get("train_config"),
     }
     print(f"{'model':<15}{'relL2 mean':>11}{'relL2 p95':>10}{'|U| err m/s@10':>15}{'strong IoU':>11}{'recall':>8}")

@@ -41,7 +41,7 @@ def _serve(args: argparse.Namespace) -> int:
         torch.set_num_threads(max(1, int(args.threads)))
     zcfg = from_cli(args, role="server")
     try:
-        backend = make_backend(args.model, args.checkpoint, args.emulate_ms, args.emulate_mode)
+        backend = make_backend(args.model, args.checkpoint, args.emulate_ms, args.emulate_mode, args.precision)
     except (BackendUnavailable, ValueError) as e:
         print(f"wind_server serve: {e}", file=sys.stderr)
         return 2
@@ -116,6 +116,8 @@ def main(argv: list[str] | None = None) -> int:
     s.add_argument("--max-batch", type=int, default=64)
     s.add_argument("--max-slots", type=int, default=512)
     s.add_argument("--threads", type=int, default=1, help="torch threads")
+    s.add_argument("--precision", choices=("auto", "fp32", "bf16"), default="auto",
+                   help="surrogate arithmetic: auto = bf16 on CPUs with AMX, else fp32")
     s.add_argument("--log-level", default="WARNING")
     add_cli_args(s)
     h = sub.add_parser("health", help="exit 0 once a replica answers its health query")

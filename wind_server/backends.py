@@ -91,7 +91,7 @@ class SurrogateBackend:
 
     name = "surrogate"
 
-    def __init__(self, checkpoint: str | Path) -> None:
+    def __init__(self, checkpoint: str | Path, precision: str = "auto") -> None:
         try:
             mod = importlib.import_module("wind_server.surrogate.inference")
             surrogate_cls = getattr(mod, "Surrogate")
@@ -101,7 +101,10 @@ class SurrogateBackend:
         if not Path(checkpoint).is_file():
             raise BackendUnavailable(f"surrogate checkpoint {checkpoint} not found; train it "
                                      "(python -m wind_server.surrogate.train) or pass --checkpoint PATH")
-        self._model = surrogate_cls.load(str(checkpoint))
+        try:
+            self._model = surrogate_cls.load(str(checkpoint), precision=precision)
+        except ValueError as e:
+            raise BackendUnavailable(f"surrogate checkpoint {checkpoint}: {e}") from None
 
     def supports_n(self, n: int) -> bool:
         return n == DEFAULT_GRID_N
@@ -148,14 +151,15 @@ def emulate(ms: float, mode: str = "sleep", t0: float | None = None) -> None:
 
 
 def make_backend(model: str, checkpoint: str | Path = "checkpoints/wind_surrogate.pt",
-                 emulate_ms: float | None = None, emulate_mode: str = "sleep") -> Backend:
-    """The backend for ``--model`` (wrapped in ``EmulatedBackend`` when ``emulate_ms`` is given)."""
+                 emulate_ms: float | None = None, emulate_mode: str = "sleep", precision: str = "auto") -> Backend:
+    """The backend for ``--model`` (wrapped in ``EmulatedBackend`` when ``emulate_ms`` is given); ``precision``
+    is the surrogate's (``wind_server.surrogate.inference.resolve_precision``)."""
     if model == "uniform":
         inner: Backend = UniformBackend()
     elif model == "analytic":
         inner = AnalyticBackend()
     elif model == "surrogate":
-        inner = SurrogateBackend(checkpoint)
+        inner = SurrogateBackend(checkpoint, precision)
     else:
         raise ValueError(f"model {model!r} unknown; use one of {MODELS}")
     return EmulatedBackend(emulate_ms, emulate_mode, inner) if emulate_ms is not None else inner

@@ -33,6 +33,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--checkpoint", type=Path, default=DEFAULT_CHECKPOINT)
     ap.add_argument("--batch-size", type=int, default=16)
     ap.add_argument("--threads", type=int, default=1)
+    ap.add_argument("--precision", choices=("auto", "fp32", "bf16"), default="auto",
+                    help="surrogate arithmetic: auto = bf16 on CPUs with AMX, else fp32")
     a = ap.parse_args(argv)
     if not a.in_dir.is_dir():
         return _fail(f"IN_DIR {a.in_dir} is not a folder")
@@ -53,7 +55,7 @@ def main(argv: list[str] | None = None) -> int:
     from wind_server.surrogate.inference import Surrogate  # torch is imported only once the input is valid
 
     try:
-        model = Surrogate.load(a.checkpoint, threads=a.threads)
+        model = Surrogate.load(a.checkpoint, threads=a.threads, precision=a.precision)
     except (FileNotFoundError, ValueError) as e:
         return _fail(str(e))
     try:

@@ -9,7 +9,7 @@ import pytest
 import torch
 
 from protocol.layout import WindCondition, random_layout
-from wind_server.surrogate.inference import DEFAULT_CHECKPOINT, Surrogate
+from wind_server.surrogate.inference import DEFAULT_CHECKPOINT, Surrogate, resolve_precision
 from wind_server.surrogate.losses import LOSSES, loss_fn, rel_l2_velocity
 from wind_server.surrogate.model import ModelConfig, SurrogateNet
 
@@ -47,6 +47,27 @@ def test_reynolds_scaling_in_inference(tiny_checkpoint: Path) -> None:
 def test_predict_rejects_mismatched_lengths(tiny_checkpoint: Path) -> None:
     with pytest.raises(ValueError, match="winds"):
         Surrogate.load(tiny_checkpoint).predict([random_layout(1)], [])
+
+
+def test_precision_choices(tiny_checkpoint: Path) -> None:
+    assert resolve_precision("fp32") == "fp32" and resolve_precision("bf16") == "bf16"
+    assert resolve_precision("auto") in ("fp32", "bf16")
+    with pytest.raises(ValueError, match="precision must be one of"):
+        Surrogate.load(tiny_checkpoint, precision="fp16")
+
+
+@pytest.mark.parametrize("freeze", [True, False])
+def test_bf16_matches_fp32(tiny_checkpoint: Path, freeze: bool) -> None:
+    """bf16 autocast (traced or eager) returns float32 fields within 2 % relative L2 of full float32."""
+    ref = Surrogate.load(tiny_checkpoint, precision="fp32")
+    low = Surrogate(ref.net, precision="bf16", freeze=freeze)
+    assert low.precision == "bf16"
+    lays, winds = [random_layout(4), random_layout(5)], [WindCondition(10.0, 5.0), WindCondition(200.0, 5.0)]
+    a, b = ref.predict(lays, winds), low.predict(lays, winds)
+    for fa, fb in zip(a, b):
+        assert fb.ux.dtype == np.float32
+        rel = np.linalg.norm(np.hypot(fa.ux - fb.ux, fa.uy - fb.uy)) / np.linalg.norm(np.hypot(fa.ux, fa.uy))
+        assert 0 < rel < 0.02
 
 
 def test_missing_checkpoint_message(tmp_path: Path) -> None:

@@ -96,7 +96,7 @@ def main(argv: list[str] | None = None) -> int:
         ap.error(f"--teacher {a.teacher}: no such checkpoint")
     from wind_server.data.store import load_all_cases, save_store
     torch.set_num_threads(a.threads)
-    teacher = Surrogate.load(a.teacher, threads=a.threads)
+    teacher = Surrogate.load(a.teacher, threads=a.threads, precision="fp32")   # labels in full precision
     real = {c.layout_key for c in load_all_cases()}
     cases = pseudo_cases(teacher, a.n, a.seed0, real)
     save_store(cases, a.out)
