@@ -51,6 +51,8 @@ class TrainConfig:
     max_train_cases: int = 0          # 0 = all (small values for tests)
     pseudo: str = ""                  # npz of teacher-labelled districts (wind_server.surrogate.distill), "" = none
     init_from: str = ""               # checkpoint whose weights (and model config) start the run, "" = random
+    train_layouts: int = 0            # > 0: only this many training layouts (a seeded random subset), validation
+                                      # unchanged (benchmarks.wind_learning_curve)
 
 
 def _normalisation(x: torch.Tensor, y: torch.Tensor, air: torch.Tensor, channels: tuple[str, ...],
@@ -117,10 +119,22 @@ def export(net: SurrogateNet, mcfg: ModelConfig, tcfg: TrainConfig, meta: dict, 
     path.with_suffix(".json").write_text(json.dumps(info, indent=1))
 
 
+def subset_layouts(cases: list[Case], n: int, seed: int) -> list[Case]:
+    """The cases of ``n`` layouts drawn without replacement (``default_rng(seed)`` over the sorted layout keys);
+    the draw for a smaller ``n`` is a prefix of the draw for a larger one, so learning-curve subsets are nested."""
+    keys = sorted({c.layout_key for c in cases})
+    if not 0 < n <= len(keys):
+        raise ValueError(f"train_layouts={n}: must be in 1..{len(keys)} (the training layouts available)")
+    keep = {keys[i] for i in np.random.default_rng(seed).permutation(len(keys))[:n]}
+    return [c for c in cases if c.layout_key in keep]
+
+
 def train(tcfg: TrainConfig, mcfg: ModelConfig, resume: bool, ckpt: Path, state_path: Path,
-          dirs: list[Path] | None = None, more_epochs: int = 0) -> dict:
+          dirs: list[Path] | None = None, more_epochs: int = 0, cases: list[Case] | None = None) -> dict:
     """Train (or resume) in one chunk of at most ``tcfg.chunk_minutes``. ``more_epochs`` (with ``resume``)
-    extends a run: a new one-cycle schedule at half the peak learning rate over that many further epochs."""
+    extends a run: a new one-cycle schedule at half the peak learning rate over that many further epochs.
+    ``cases``: the data instead of ``load_all_cases(dirs)`` (a caller that runs several trainings on one
+    fixed set)."""
     torch.set_num_threads(tcfg.threads)
     t_start = time.time()
     state = torch.load(state_path, weights_only=True) if resume else None
@@ -136,7 +150,7 @@ def train(tcfg: TrainConfig, mcfg: ModelConfig, resume: bool, ckpt: Path, state_
     else:
         sched_start, sched_lr = 0, tcfg.lr
     torch.manual_seed(tcfg.seed)
-    cases = load_all_cases(dirs)
+    cases = load_all_cases(dirs) if cases is None else cases
     if state is None:
         split = make_split([c.layout_key for c in cases], [c.name for c in cases], SplitConfig())
         if ckpt.resolve() == DEFAULT_CKPT.resolve():  # the official split goes with the shipped model only
@@ -144,6 +158,8 @@ def train(tcfg: TrainConfig, mcfg: ModelConfig, resume: bool, ckpt: Path, state_
         parts = {p: [c for c in cases if c.name in set(split[p]["cases"])] for p in ("train", "val", "test")}
         if tcfg.max_train_cases:
             parts["train"], parts["val"] = parts["train"][:tcfg.max_train_cases], parts["val"][:2]
+        if tcfg.train_layouts:
+            parts["train"] = subset_layouts(parts["train"], tcfg.train_layouts, tcfg.seed)
         names = {p: [[c.name, c.wind.speed_ms] for c in v] for p, v in parts.items()}
     else:
         names = json.loads(state["names"])
