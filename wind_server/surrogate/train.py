@@ -275,6 +275,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--canonical", action="store_true",
                     help="train in the canonical frame (wind turned into [0, 45] deg; one sample per case)")
     ap.add_argument("--max-train-cases", type=int, default=0)
+    ap.add_argument("--train-layouts", type=int, default=0,
+                    help="train on a seeded random subset of this many training layouts (validation unchanged)")
     ap.add_argument("--pseudo", default="", help="npz of teacher-labelled districts (python -m wind_server.surrogate.distill)")
     ap.add_argument("--init-from", default="", help="start from this checkpoint's weights and model config")
     ap.add_argument("--checkpoint", type=Path, default=DEFAULT_CKPT)
@@ -283,7 +285,7 @@ def main(argv: list[str] | None = None) -> int:
     a = ap.parse_args(argv)
     tcfg = TrainConfig(epochs=a.epochs, batch_size=a.batch_size, lr=a.lr, weight_decay=a.weight_decay, loss=a.loss,
                        threads=a.threads, chunk_minutes=a.chunk_minutes, max_train_cases=a.max_train_cases,
-                       pseudo=a.pseudo, init_from=a.init_from)
+                       pseudo=a.pseudo, init_from=a.init_from, train_layouts=a.train_layouts)
     if a.init_from:
         if not Path(a.init_from).is_file():
             ap.error(f"--init-from {a.init_from}: no such checkpoint")
