@@ -79,6 +79,7 @@ class WindConfig:
     start_server: bool = True           # start `python -m wind_server serve` unless one already answers
     server_start_timeout_s: float = 120.0
     request_timeout_s: float = 30.0
+    precision: str = "auto"             # the surrogate server's --precision when the trainer starts it
 
 
 @dataclass(frozen=True)

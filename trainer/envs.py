@@ -25,11 +25,14 @@ class WindLink:
 
     def __init__(self, model: str, endpoint: str = DEFAULT_ENDPOINT, start_server: bool = True,
                  log_path: str | None = None, start_timeout_s: float = 120.0, request_timeout_s: float = 30.0,
-                 checkpoint: str | None = None) -> None:
+                 checkpoint: str | None = None, precision: str | None = None) -> None:
+        """``precision``: the surrogate server's ``--precision`` when this link starts one (None: its default)."""
         self.model = model
         self.endpoint = endpoint
         self.start_server = start_server
-        self.spec = WindServerSpec(model=model, listen=endpoint, checkpoint=checkpoint, log_path=log_path)
+        extra = ("--precision", precision) if precision and model == "surrogate" else ()
+        self.spec = WindServerSpec(model=model, listen=endpoint, checkpoint=checkpoint, log_path=log_path,
+                                   extra_args=extra)
         self.start_timeout_s = start_timeout_s
         self.request_timeout_s = request_timeout_s
         self.session: Any = None

@@ -10,7 +10,8 @@ Wind: the full phase-4 distribution of the curriculum: the episodes are split no
 start-to-target direction; no retry after a timeout (a timeout counts as a failure). ``--wind none`` flies
 still air only; ``--wind uniform`` uses the free stream (no server); ``--wind surrogate|analytic`` asks the wind
 server (a running one at ``--wind-endpoint`` when it answers, else one started for this run and stopped after);
-``--wind-field`` flies the given field (npz ``Ux``, ``Uy``, ``dx_m``) in every windy episode.
+``--wind-field`` flies the given field (npz ``Ux``, ``Uy``, ``dx_m``) in every windy episode. A surrogate server
+started here runs in float32 (``--wind-precision``), so the figures do not depend on whether the CPU has AMX.
 Episodes are assigned to the vectorised envs up front (a fixed quota per env), so short (crashing) episodes
 are not over-represented. The deterministic action (Gaussian mean) is used.
 
@@ -198,6 +199,8 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
                     help="plot only episodes with these outcomes, comma-separated (e.g. timeout,out_of_bounds): "
                          "every trajectory is kept in memory and the first --plots matching ones are drawn")
     ap.add_argument("--wind-endpoint", default=DEFAULT_ENDPOINT)
+    ap.add_argument("--wind-precision", choices=("fp32", "bf16", "auto"), default="fp32",
+                    help="arithmetic of the surrogate server this run starts (fp32: the same figures on every CPU)")
     ap.add_argument("--pilot", choices=("policy", "expert"), default="policy",
                     help="expert: fly the privileged planning pilot (trainer/expert.py) as a reference instead")
     ap.add_argument("--shield", choices=("config", "on", "off"), default="config",
@@ -236,7 +239,7 @@ def evaluate(args: argparse.Namespace) -> dict[str, Any]:
     try:
         if args.wind in ("surrogate", "analytic") and args.wind_field is None:
             link = WindLink(args.wind, args.wind_endpoint, start_server=True,
-                            log_path="runs/eval_wind_server.log").open()
+                            log_path="runs/eval_wind_server.log", precision=args.wind_precision).open()
         cfg = None
         for m_idx, (mode, n_ep) in enumerate(plan.items()):
             task = PhaseTask(mode, False, False, (1.3, 20.0))
