@@ -66,9 +66,14 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--checkpoint", default=SpeedConfig.checkpoint)
     ap.add_argument("--out", default=str(ROOT / "results" / "wind_speed.json"), help="JSON path")
+    ap.add_argument("--threads", type=int, nargs="+", default=[1, 2],
+                    help="torch thread counts to time (the headline keys need 1)")
     a = ap.parse_args(argv)
     cfg = SpeedConfig(checkpoint=a.checkpoint, quick=a.quick, repeats_b1=10 if a.quick else 40,
                       repeats_b16=2 if a.quick else 4)
+    threads = sorted(set(a.threads))
+    if 1 not in threads or min(threads) < 1:
+        ap.error(f"--threads must include 1 (the headline figures) and be >= 1, got {a.threads}")
     import torch
 
     from protocol.layout import WindCondition, random_layout
@@ -89,7 +94,7 @@ def main(argv: list[str] | None = None) -> int:
         x1, air1 = x16[:1].contiguous(), air16[:1].contiguous()
         outs[prec] = model.predict_normalised(x16, air16)
         rows = {}
-        for th in (1, 2):
+        for th in threads:
             torch.set_num_threads(th)
             b1 = _time(lambda: model.predict_normalised(x1, air1), cfg.repeats_b1, cfg.warmup) * 1e3
             b16 = _time(lambda: model.predict_normalised(x16, air16), cfg.repeats_b16, 1) * 1e3 / 16
