@@ -59,7 +59,7 @@ def _serve(args: argparse.Namespace) -> int:
         service = WindService(session, backend, cfg)
         try:
             print(json.dumps({"event": "ready", "replica_id": cfg.replica_id, "model": backend.name,
-                              "emulate_ms": args.emulate_ms, "zenoh": dataclasses.asdict(zcfg),
+                              "precision": getattr(backend, "precision", None), "emulate_ms": args.emulate_ms, "zenoh": dataclasses.asdict(zcfg),
                               "service": dataclasses.asdict(cfg)}), flush=True)
             while not stop.wait(0.2):
                 if not service.solver.alive:

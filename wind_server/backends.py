@@ -105,6 +105,7 @@ class SurrogateBackend:
             self._model = surrogate_cls.load(str(checkpoint), precision=precision)
         except ValueError as e:
             raise BackendUnavailable(f"surrogate checkpoint {checkpoint}: {e}") from None
+        self.precision: str = self._model.precision     # resolved: "fp32" | "bf16"
 
     def supports_n(self, n: int) -> bool:
         return n == DEFAULT_GRID_N
