@@ -12,7 +12,7 @@ layouts (the data-set target) and the layouts that a 0.10 error would need if th
 The case list is loaded once, so CFD cases finished while it runs do not enter it. Resumable: each size's run
 lives in ``runs/wind_learning_curve/N<size>/`` and a finished one is not trained again. Writes
 ``results/wind_learning_curve.json`` (``test_rel_l2_by_layouts``, ``val_rel_l2_by_layouts``,
-``train_loss_by_layouts``, ``power_law_exponent``, ``predicted_test_rel_l2_at_300``,
+``train_rel_l2_by_layouts`` (each model on its own training layouts), ``power_law_exponent``, ``predicted_test_rel_l2_at_300``,
 ``layouts_for_test_rel_l2_0_10``) and a PNG beside it.
 """
 
@@ -99,7 +99,8 @@ def run_size(n: int, cfg: CurveConfig, cases: list) -> dict:
     best = min(hist, key=lambda h: h["val_rel_l2"])
     return {"layouts": n, "val_rel_l2": info["best_val_rel_l2"], "best_epoch": best["epoch"],
             "train_loss_at_best": best["loss"], "train_seconds": info["train_seconds"],
-            "samples_per_epoch": info["samples_per_epoch"], "checkpoint": str(ckpt.relative_to(ROOT))}
+            "samples_per_epoch": info["samples_per_epoch"], "checkpoint": str(ckpt.relative_to(ROOT)),
+            "train_cases": info["cases"]["train"]}
 
 
 def plot(path: Path, rows: list[dict], a: float, b: float, cfg: CurveConfig) -> None:
@@ -111,11 +112,19 @@ def plot(path: Path, rows: list[dict], a: float, b: float, cfg: CurveConfig) -> 
     fig, ax = plt.subplots(figsize=(6.4, 4.4))
     ax.loglog(n, [r["test_rel_l2"] for r in rows], "o-", label="test (8 symmetries)")
     ax.loglog(n, [r["val_rel_l2"] for r in rows], "s--", label="validation (best epoch)")
-    ax.loglog(n, [r["train_loss_at_best"] for r in rows], "^:", label="training loss (rel. L2) at that epoch")
+    ax.loglog(n, [r["train_rel_l2"] for r in rows], "^:", label="its own training layouts (8 symmetries)")
     grid = np.geomspace(n.min(), max(cfg.target_layouts * 2, n.max()), 50)
     ax.loglog(grid, a * grid ** b, color="grey", lw=1, label=f"fit: {a:.2f} N^{b:.3f}")
     ax.axhline(cfg.target_rel_l2, color="red", lw=1, ls="--", label=f"target {cfg.target_rel_l2}")
     ax.axvline(cfg.target_layouts, color="black", lw=0.8, ls=":", label=f"{cfg.target_layouts} layouts")
+    from matplotlib.ticker import NullFormatter, ScalarFormatter
+    ticks = sorted(set([int(v) for v in n] + [cfg.target_layouts]))
+    ax.set_xticks(ticks)
+    ax.xaxis.set_major_formatter(ScalarFormatter())
+    ax.xaxis.set_minor_formatter(NullFormatter())
+    ax.set_yticks([0.1, 0.2, 0.3, 0.4, 0.5])
+    ax.yaxis.set_major_formatter(ScalarFormatter())
+    ax.yaxis.set_minor_formatter(NullFormatter())
     ax.set_xlabel("CFD training layouts N")
     ax.set_ylabel("velocity relative L2")
     ax.set_title(f"surrogate learning curve ({cfg.epochs} epochs each, from scratch)")
@@ -159,21 +168,24 @@ def main(argv: list[str] | None = None) -> int:
     for n in cfg.sizes:
         r = run_size(n, cfg, cases)
         r["test_rel_l2"] = _score(ROOT / r["checkpoint"], test, cfg.threads)
+        trained = {tuple(x) for x in r.pop("train_cases")}          # the run's own list (its checkpoint JSON)
+        r["train_rel_l2"] = _score(ROOT / r["checkpoint"], [c for c in cases if (c.name, c.wind.speed_ms) in trained],
+                                   cfg.threads)
         rows.append(r)
         print(f"N={n:>4}  val {r['val_rel_l2']:.4f}  test {r['test_rel_l2']:.4f}  "
-              f"train loss {r['train_loss_at_best']:.4f}  ({r['train_seconds'] / 60:.1f} min)", flush=True)
+              f"train {r['train_rel_l2']:.4f}  ({r['train_seconds'] / 60:.1f} min)", flush=True)
     a_, b_ = power_law([r["layouts"] for r in rows], [r["test_rel_l2"] for r in rows])
     out = {"test_rel_l2_by_layouts": {str(r["layouts"]): r["test_rel_l2"] for r in rows},
            "val_rel_l2_by_layouts": {str(r["layouts"]): r["val_rel_l2"] for r in rows},
-           "train_loss_by_layouts": {str(r["layouts"]): r["train_loss_at_best"] for r in rows},
+           "train_rel_l2_by_layouts": {str(r["layouts"]): r["train_rel_l2"] for r in rows},
            "power_law_prefactor": a_, "power_law_exponent": b_,
            "predicted_test_rel_l2_at_300": a_ * cfg.target_layouts ** b_,
            "layouts_for_test_rel_l2_0_10": layouts_for(a_, b_, cfg.target_rel_l2),
            "training_layouts_available": n_train, "test_layouts": len({c.layout_key for c in test}),
            "test_cases": len(test), "rows": rows, "config": asdict(cfg)}
-    print(f"{'layouts':>8}{'val':>9}{'test':>9}{'train loss':>12}")
+    print(f"{'layouts':>8}{'train':>9}{'val':>9}{'test':>9}")
     for r in rows:
-        print(f"{r['layouts']:>8}{r['val_rel_l2']:>9.4f}{r['test_rel_l2']:>9.4f}{r['train_loss_at_best']:>12.4f}")
+        print(f"{r['layouts']:>8}{r['train_rel_l2']:>9.4f}{r['val_rel_l2']:>9.4f}{r['test_rel_l2']:>9.4f}")
     print(f"fit: test rel L2 = {a_:.3f} N^{b_:.3f} -> {out['predicted_test_rel_l2_at_300']:.3f} at "
           f"{cfg.target_layouts} layouts; 0.10 would need ~{out['layouts_for_test_rel_l2_0_10']:.3g} layouts")
     out_path = Path(a.out)
