@@ -10,7 +10,7 @@ import pytest
 from protocol.layout import WindCondition, random_layout
 from wind_server.data.augment import transform_layout, transform_scalar, transform_vector, transform_wind
 from wind_server.geometry import solid_mask
-from wind_server.surrogate.distill import predict_tta, pseudo_cases
+from wind_server.surrogate.distill import predict_ensemble_tta, predict_tta, pseudo_cases
 from wind_server.surrogate.inference import Surrogate
 
 
@@ -33,6 +33,15 @@ def test_tta_with_identity_only_is_the_model(tiny_checkpoint: Path) -> None:
     layout, wind = random_layout(6), WindCondition(200.0, 7.0)
     one, _ = model.predict_world_normalised([layout], [WindCondition(200.0, 1.0)])
     np.testing.assert_allclose(predict_tta(model, layout, wind, symmetries=(0,)), one[0], atol=1e-6)
+
+
+def test_ensemble_of_one_model_twice_is_its_tta_and_empty_is_refused(tiny_checkpoint: Path) -> None:
+    model = Surrogate.load(tiny_checkpoint)
+    layout, wind = random_layout(7), WindCondition(123.0, 1.0)
+    np.testing.assert_allclose(predict_ensemble_tta([model, model], layout, wind), predict_tta(model, layout, wind),
+                               atol=1e-6)
+    with pytest.raises(ValueError, match="at least one model"):
+        predict_ensemble_tta([], layout, wind)
 
 
 def test_pseudo_cases_are_seeded_and_refuse_real_layouts(tiny_checkpoint: Path) -> None:

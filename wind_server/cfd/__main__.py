@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import signal
 import sys
 import time
@@ -62,7 +63,10 @@ def cmd_generate(args: argparse.Namespace) -> int:
             print(f"error: {out} holds cases made with other settings ({', '.join(f'{k}={old.get(k)}' for k in diff)}"
                   f"); never mix recipes in one data set: choose another --out", file=sys.stderr)
             return 2
-    cfg_path.write_text(json.dumps(cfg.to_json_dict(), indent=1))
+    else:  # atomic: a second generator started beside this one must never read a half-written file
+        tmp = cfg_path.with_name(f".{cfg_path.name}.{os.getpid()}.tmp")
+        tmp.write_text(json.dumps(cfg.to_json_dict(), indent=1))
+        os.replace(tmp, cfg_path)
     todo = [s for s in args.seeds if not (out / f"{case_name(s)}.npz").exists()]
     done_before = len(args.seeds) - len(todo)
     failures: list[str] = []

@@ -7,7 +7,7 @@ equivariant, so its 8 views of one case make partly independent errors. Averagin
 CFD label is expensive), so the teacher labels many of them and a single student network is trained on the
 real CFD cases plus these (``python -m wind_server.surrogate.train --pseudo PATH``): one forward pass at inference.
 
-    python -m wind_server.surrogate.distill --n 1500 [--teacher checkpoints/wind_surrogate.pt] \
+    python -m wind_server.surrogate.distill --n 1500 [--teacher checkpoints/wind_surrogate.pt [MORE.pt ...]] \
         [--out runs/pseudo/pseudo_f16.npz] [--seed0 700000000]
 
 Districts: ``protocol.layout.random_layout(seed0 + i)`` (the paper's generator, like every data set here), wind
@@ -61,11 +61,20 @@ def predict_tta(model: Surrogate, layout: Layout, wind: WindCondition,
     return acc.astype(np.float32)
 
 
-def pseudo_cases(model: Surrogate, n: int, seed0: int = SEED0, exclude_keys: set[str] | None = None,
-                 progress: bool = True) -> list[Case]:
-    """``n`` random districts labelled by :func:`predict_tta` of ``model``, as ``Case`` objects (source
-    "pseudo"). Raises ValueError if one equals a layout in ``exclude_keys`` (the CFD data's)."""
+def predict_ensemble_tta(models: Sequence[Surrogate], layout: Layout, wind: WindCondition) -> np.ndarray:
+    """(3, N, N): the mean of :func:`predict_tta` over ``models`` (an ensemble of symmetry-averaged teachers)."""
+    if not models:
+        raise ValueError("predict_ensemble_tta needs at least one model")
+    return (sum(predict_tta(m, layout, wind).astype(np.float64) for m in models) / len(models)).astype(np.float32)
+
+
+def pseudo_cases(model: Surrogate | Sequence[Surrogate], n: int, seed0: int = SEED0,
+                 exclude_keys: set[str] | None = None, progress: bool = True) -> list[Case]:
+    """``n`` random districts labelled by :func:`predict_tta` of ``model`` (or the mean over several models:
+    :func:`predict_ensemble_tta`), as ``Case`` objects (source "pseudo"). Raises ValueError if one equals a
+    layout in ``exclude_keys`` (the CFD data's)."""
     from tqdm import tqdm
+    models = [model] if isinstance(model, Surrogate) else list(model)
     cases = []
     for i in tqdm(range(n), desc="pseudo labels (TTA8)", unit="case", disable=not progress):
         seed = seed0 + i
@@ -75,7 +84,7 @@ def pseudo_cases(model: Surrogate, n: int, seed0: int = SEED0, exclude_keys: set
         if exclude_keys and key in exclude_keys:
             raise ValueError(f"pseudo district of seed {seed} equals a CFD layout ({key}); choose another --seed0")
         angle = round(float(np.random.default_rng((seed0, i)).uniform(0.0, 360.0)), 3) % 360.0
-        y = predict_tta(model, layout, WindCondition(angle, 1.0))
+        y = predict_ensemble_tta(models, layout, WindCondition(angle, 1.0))
         cases.append(Case(name=f"pseudo_{seed}", seed=seed, layout=layout, wind=WindCondition(angle, 1.0),
                           solid=solid_mask(layout, y.shape[-1]).astype(np.uint8), ux=y[0], uy=y[1], p=y[2],
                           source="pseudo"))
@@ -85,23 +94,25 @@ def pseudo_cases(model: Surrogate, n: int, seed0: int = SEED0, exclude_keys: set
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m wind_server.surrogate.distill", description=__doc__.split("\n")[0])
     ap.add_argument("--n", type=int, default=1500, help="pseudo-labelled districts")
-    ap.add_argument("--teacher", type=Path, default=DEFAULT_CHECKPOINT)
+    ap.add_argument("--teacher", type=Path, nargs="+", default=[DEFAULT_CHECKPOINT],
+                    help="one checkpoint, or several: their symmetry-averaged predictions are averaged")
     ap.add_argument("--out", type=Path, default=DEFAULT_OUT)
     ap.add_argument("--seed0", type=int, default=SEED0)
     ap.add_argument("--threads", type=int, default=1)
     a = ap.parse_args(argv)
     if a.n < 1:
         ap.error(f"--n must be >= 1, got {a.n}")
-    if not a.teacher.is_file():
-        ap.error(f"--teacher {a.teacher}: no such checkpoint")
+    for t in a.teacher:
+        if not t.is_file():
+            ap.error(f"--teacher {t}: no such checkpoint")
     from wind_server.data.store import load_all_cases, save_store
     torch.set_num_threads(a.threads)
-    teacher = Surrogate.load(a.teacher, threads=a.threads, precision="fp32")   # labels in full precision
+    teachers = [Surrogate.load(t, threads=a.threads, precision="fp32") for t in a.teacher]   # full precision
     real = {c.layout_key for c in load_all_cases()}
-    cases = pseudo_cases(teacher, a.n, a.seed0, real)
+    cases = pseudo_cases(teachers, a.n, a.seed0, real)
     save_store(cases, a.out)
     a.out.with_suffix(".json").write_text(json.dumps({
-        "teacher": str(a.teacher), "n": a.n, "seed0": a.seed0, "symmetries": N_SYMMETRIES,
+        "teacher": [str(t) for t in a.teacher], "n": a.n, "seed0": a.seed0, "symmetries": N_SYMMETRIES,
         "command": "python -m wind_server.surrogate.distill " + " ".join(argv if argv is not None else sys.argv[1:])},
         indent=1))
     print(json.dumps({"out": str(a.out), "cases": len(cases), "bytes": a.out.stat().st_size}))
