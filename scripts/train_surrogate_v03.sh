@@ -13,6 +13,7 @@ step() { echo "== $*" >&2; }
 
 if [ ! -f runs/v02.pt ]; then
   step "v0.2 model from git ($V02_COMMIT)"
+  git show "$V02_COMMIT:checkpoints/wind_surrogate.json" > runs/v02.json     # config + normalisation beside it
   git show "$V02_COMMIT:checkpoints/wind_surrogate.pt" > runs/v02.pt.tmp && mv runs/v02.pt.tmp runs/v02.pt
 fi
 if [ ! -f runs/wind_ft/wind_surrogate.pt ]; then

@@ -15,6 +15,7 @@ step() { echo "== $*" >&2; }
 
 if [ ! -f runs/v03.pt ]; then
   step "v0.3 model from git ($V03_COMMIT)"
+  git show "$V03_COMMIT:checkpoints/wind_surrogate.json" > runs/v03.json     # config + normalisation beside it
   git show "$V03_COMMIT:checkpoints/wind_surrogate.pt" > runs/v03.pt.tmp && mv runs/v03.pt.tmp runs/v03.pt
 fi
 if [ ! -f runs/wind_ft/wind_surrogate.pt ]; then
