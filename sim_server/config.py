@@ -145,6 +145,7 @@ class SimConfig:
     wind_grid_n: int = 128
     spawn_margin_m: float = 15.0        # spawn/target this far inside the district edge
     spawn_clearance_m: float = 8.0      # and at least this far from any building
+    spawn_min_clearance_m: float = 3.0  # where no point is that clear (street grids): street mouths this clear
     spawn_alt_range_m: tuple[float, float] = (10.0, 50.0)
     device: str = "cpu"
     workers: int = 1                    # DistrictVecEnv worker processes (sim_server/workers.py); 1 = in-process

@@ -86,7 +86,7 @@ class DistrictCore:
         layout = self.provider.draw(self.rng)
         c = self.cfg
         start, target = sample_start_target(self.rng, layout, c.spawn_margin_m, c.spawn_clearance_m,
-                                            c.spawn_alt_range_m)
+                                            c.spawn_alt_range_m, min_clearance_m=c.spawn_min_clearance_m)
         if task.wind_mode == "none":
             wind = WindCondition(0.0, 0.0)
         else:

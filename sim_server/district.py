@@ -3,7 +3,9 @@
 All coordinates are metres in the env's own district frame (origin at the SW corner, x east, y north, z up).
 Spawn rule (paper Sec. 4.2): pick one of the four sides at random; the start is a uniform point along that side,
 ``spawn_margin_m`` inside the edge, and the target a uniform point along the opposite side; both at least
-``spawn_clearance_m`` from every building, altitudes uniform in ``spawn_alt_range_m``.
+``spawn_clearance_m`` from every building, altitudes uniform in ``spawn_alt_range_m``. Where a side has no such
+point (a street grid with blocks up to the edge), start/target are drawn among the open street and avenue
+mouths of that side, with the clearance the street allows (at least ``spawn_min_clearance_m``).
 """
 
 from __future__ import annotations
@@ -80,10 +82,40 @@ class LayoutProvider:
         return lay
 
 
+def open_side_points(layout: Layout, side: int, margin_m: float, clearance_m: float, min_clearance_m: float,
+                     step_m: float = 0.5) -> np.ndarray:
+    """(k, 2) open points on the line ``margin_m`` inside side ``side`` (0 W, 1 E, 2 S, 3 N), scanned every
+    ``step_m``: those at least ``clearance_m`` from every building; when there are none (a street grid whose
+    blocks run to the edge), the centre of every open gap on the line (a street or avenue mouth: the point of
+    largest clearance of each run of air) that is at least ``min_clearance_m`` from the buildings. Empty when
+    the line holds no such point."""
+    size = layout.district_size_m
+    along = np.arange(margin_m, size - margin_m + 1e-9, step_m)
+    across = np.full(along.size, margin_m if side % 2 == 0 else size - margin_m)
+    x, y = (across, along) if side < 2 else (along, across)
+    rects = layout.buildings_m
+    if rects.shape[0] == 0:
+        return np.stack([x, y], axis=1)
+    d = rect_distance(x, y, rects).min(axis=1)
+    ok = d >= clearance_m
+    if not ok.any():
+        air = d > 0.0
+        edges = np.flatnonzero(np.diff(np.concatenate([[0], air.astype(np.int8), [0]])))
+        centres = [a + int(np.argmax(d[a:b])) for a, b in zip(edges[::2], edges[1::2])]
+        ok = np.zeros(along.size, bool)
+        ok[[c for c in centres if d[c] >= min_clearance_m]] = True
+    return np.stack([x[ok], y[ok]], axis=1)
+
+
 def sample_start_target(rng: np.random.Generator, layout: Layout, margin_m: float, clearance_m: float,
-                        alt_range_m: tuple[float, float], n_candidates: int = 64,
+                        alt_range_m: tuple[float, float], n_candidates: int = 64, min_clearance_m: float = 3.0,
                         ) -> tuple[np.ndarray, np.ndarray]:
-    """(3,) start and (3,) target points on opposite sides of the district, clear of buildings."""
+    """(3,) start and (3,) target points on opposite sides of the district, clear of buildings.
+
+    First ``n_candidates`` uniform points along the side (the training rule; the first one ``clearance_m`` clear
+    of buildings wins). When none is clear, one of the side's open points (``open_side_points``: clear points,
+    else the street and avenue mouths with the clearance the street allows) is drawn uniformly. Raises
+    RuntimeError only when a side has no open point at all."""
     size = layout.district_size_m
     rects = layout.buildings_m
     side = int(rng.integers(4))          # 0 west, 1 east, 2 south, 3 north (the start's side)
@@ -96,11 +128,18 @@ def sample_start_target(rng: np.random.Generator, layout: Layout, margin_m: floa
             ok = rect_distance(x, y, rects).min(axis=1) >= clearance_m
         else:
             ok = np.ones(n_candidates, bool)
-        if not ok.any():
-            raise RuntimeError(f"no spawn point {clearance_m} m clear of buildings along side {s} of the layout; "
-                               "lower spawn_clearance_m or spawn_margin_m")
-        k = int(np.argmax(ok))
-        pts.append(np.array([x[k], y[k], rng.uniform(*alt_range_m)]))
+        if ok.any():
+            k = int(np.argmax(ok))
+            xy = (x[k], y[k])
+        else:
+            open_pts = open_side_points(layout, s, margin_m, clearance_m, min_clearance_m)
+            if open_pts.shape[0] == 0:
+                raise RuntimeError(f"no open point along side {s} (0 W, 1 E, 2 S, 3 N) of the layout, {margin_m} m "
+                                   f"inside the edge, with at least {min_clearance_m} m to the buildings: the "
+                                   "buildings close that side; open a street to the edge or lower "
+                                   "spawn_margin_m / spawn_min_clearance_m")
+            xy = tuple(open_pts[int(rng.integers(open_pts.shape[0]))])
+        pts.append(np.array([xy[0], xy[1], rng.uniform(*alt_range_m)]))
     return pts[0], pts[1]
 
 

@@ -55,6 +55,9 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     ap.add_argument("--num-envs", type=int, default=None)
     ap.add_argument("--steps-per-env", type=int, default=None)
     ap.add_argument("--seed", type=int, default=None)
+    ap.add_argument("--layout", default=None,
+                    help="layout JSON (DESIGN.md) flown in every episode instead of random districts, e.g. a street "
+                         "grid (python -m protocol.street_grid)")
     ap.add_argument("--start-phase", type=int, choices=(1, 2, 3, 4), default=None)
     ap.add_argument("--imitation-iterations", type=int, default=None,
                     help="DAgger warm-start iterations before PPO (new runs; 0 = pure PPO as in the paper)")
@@ -101,6 +104,14 @@ def resolve_config(args: argparse.Namespace) -> tuple[TrainConfig, Path, Path | 
         changes["imitation"] = dataclasses.replace(cfg.imitation, iterations=args.imitation_iterations)
     if args.shield is not None:
         changes["shield"] = dataclasses.replace(cfg.shield, enabled=args.shield == "on")
+    if args.layout is not None:
+        from protocol.layout import LayoutError, load_layout_file
+
+        try:
+            load_layout_file(args.layout)
+        except LayoutError as e:
+            raise SystemExit(f"error: --layout: {e}") from None
+        changes["sim_overrides"] = {**cfg.sim_overrides, "layout_file": str(args.layout)}
     if args.start_phase is not None and resume_path is None:
         changes["curriculum"] = dataclasses.replace(cfg.curriculum, start_phase=args.start_phase)
     return cfg.replace(**changes), run_dir, resume_path

@@ -2,6 +2,7 @@
 
     python -m wind_server.cfd generate --out data/cfd/openfoam-urans-128 --seeds 2000:2400 --workers 1
         [--n 128] [--speed 5] [--steps-scale 1.0] [--work-dir DIR] [--tag gen] [--keep-cases]
+    python -m wind_server.cfd layout data/manhattan/manhattan.json --out data/manhattan/cfd [--cases nw_5ms,se_10ms]
     python -m wind_server.cfd reproduce CASE.npz [CASE.npz ...] [--results results/cfd_reproduction.json]
     python -m wind_server.cfd check        # is OpenFOAM installed?
 
@@ -23,7 +24,7 @@ from pathlib import Path
 from tqdm import tqdm
 
 from .config import CfdConfig
-from .generate import DEFAULT_WORK_ROOT, SHARED_SEEDS, case_name, generate_one, reproduce
+from .generate import DEFAULT_WORK_ROOT, SHARED_SEEDS, case_name, generate_layout_case, generate_one, reproduce
 from .runner import CfdError, OpenFoamMissingError, check_openfoam
 
 
@@ -116,6 +117,44 @@ def cmd_generate(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_layout(args: argparse.Namespace) -> int:
+    """The named wind cases of one layout file (its ``validation_cases``, or its single ``wind`` as ``wind``)."""
+    from protocol.layout import LayoutError, load_layout_file
+
+    try:
+        layout, wind = load_layout_file(args.layout)
+    except LayoutError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    raw = json.loads(Path(args.layout).read_text())
+    cases = {k: (float(v["angle_deg"]), float(v["speed_ms"])) for k, v in raw.get("validation_cases", {}).items()}
+    if not cases and wind is not None:
+        cases = {"wind": (wind.angle_deg, wind.speed_ms)}
+    if args.cases:
+        unknown = [c for c in args.cases.split(",") if c not in cases]
+        if unknown:
+            print(f"error: --cases {unknown} not in {args.layout} (it has {sorted(cases)})", file=sys.stderr)
+            return 2
+        cases = {k: cases[k] for k in args.cases.split(",")}
+    if not cases:
+        print(f"error: {args.layout} has neither 'validation_cases' nor 'wind'; add one", file=sys.stderr)
+        return 2
+    failures = 0
+    for name, (angle, speed) in tqdm(cases.items(), desc="openfoam cases", unit="case", dynamic_ncols=True):
+        cfg = CfdConfig(n=args.n, speed_ms=speed, steps_scale=args.steps_scale)
+        try:
+            r = generate_layout_case(layout, angle, name, args.out, cfg, Path(args.work_dir), args.tag,
+                                     str(args.layout), args.keep_cases)
+        except (CfdError, RuntimeError, ValueError) as e:
+            failures += 1
+            tqdm.write(f"{time.strftime('%H:%M:%S')} FAILED {name}: {e}")
+            continue
+        tqdm.write(f"{time.strftime('%H:%M:%S')} {r['status']} {name} (angle {angle} deg, {speed} m/s) in "
+                   f"{r['wall_s']:.1f} s -> {r['path']}")
+    print(json.dumps({"cases": len(cases), "failed": failures, "out": str(args.out)}))
+    return 1 if failures else 0
+
+
 def cmd_reproduce(args: argparse.Namespace) -> int:
     cfg = replace(_cfg(args))
     results_path = Path(args.results)
@@ -167,6 +206,12 @@ def main(argv: list[str] | None = None) -> int:
     r.add_argument("--tolerance", type=float, default=0.03, help="relative L2 tolerance of the velocity")
     r.add_argument("--save-dir", default=None, help="also save the reproduced npz files here")
     common(r)
+    lp = sub.add_parser("layout", help="the named wind cases of a layout file (e.g. the Manhattan grid)")
+    lp.add_argument("layout", help="layout JSON with 'validation_cases' {name: {angle_deg, speed_ms}} or 'wind'")
+    lp.add_argument("--out", required=True, help="output folder of NAME.npz")
+    lp.add_argument("--cases", default=None, help="comma list of case names (default: all)")
+    lp.add_argument("--tag", default="layout", help="tag stored in meta_json (default 'layout')")
+    common(lp)
     sub.add_parser("check", help="check that OpenFOAM is installed")
     args = p.parse_args(argv)
     # SIGTERM -> SystemExit, so the running OpenFOAM tool is killed too (run_tool) instead of left orphaned
@@ -178,6 +223,8 @@ def main(argv: list[str] | None = None) -> int:
             return 0
         if args.cmd == "generate":
             return cmd_generate(args)
+        if args.cmd == "layout":
+            return cmd_layout(args)
         return cmd_reproduce(args)
     except OpenFoamMissingError as e:
         print(f"error: {e}", file=sys.stderr)

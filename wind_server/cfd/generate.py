@@ -87,6 +87,25 @@ def generate_one(seed: int, out_dir: str | Path, cfg: CfdConfig, work_root: str 
     return {"seed": seed, "status": "done", "wall_s": time.perf_counter() - t0, "path": str(out)}
 
 
+def generate_layout_case(layout: Layout, wind_angle_deg: float, name: str, out_dir: str | Path, cfg: CfdConfig,
+                         work_root: str | Path, tag: str, source: str, keep_case: bool = False) -> dict[str, Any]:
+    """Generate ``out_dir/NAME.npz`` for a given layout (e.g. a street grid) and wind direction; skipped when it
+    exists (resumable). ``cfg.speed_ms`` is the inlet speed; ``source`` (the layout file) goes into meta_json."""
+    out = Path(out_dir) / f"{name}.npz"
+    if out.exists():
+        return {"name": name, "status": "skipped", "wall_s": 0.0, "path": str(out)}
+    lj = layout_json_ft(layout)
+    stored, _ = Layout.from_json_dict(lj)  # mesh exactly what is stored (1e-3 ft rounding)
+    case_dir = Path(work_root) / f"{name}.{os.getpid()}"
+    t0 = time.perf_counter()
+    res = run_case(stored, wind_angle_deg, replace(cfg, district_size_m=stored.district_size_m), case_dir)
+    res.meta.update({"tag": tag, "name": name, "layout_source": source, "generator": "wind_server.cfd"})
+    save_case_npz(out, res, lj)
+    if not keep_case:
+        shutil.rmtree(case_dir, ignore_errors=True)
+    return {"name": name, "status": "done", "wall_s": time.perf_counter() - t0, "path": str(out)}
+
+
 def load_case(path: str | Path) -> tuple[dict[str, np.ndarray], dict[str, Any], dict[str, Any]]:
     """Arrays, layout JSON dict and meta dict of a stored case."""
     with np.load(path) as d:
@@ -143,5 +162,5 @@ def reproduce(case_npz: str | Path, cfg: CfdConfig, work_root: str | Path, save_
             "settings": run_cfg.to_json_dict()}
 
 
-__all__ = ["DISTRICT_SIZE_M", "SHARED_SEEDS", "case_name", "generate_one", "layout_json_ft", "load_case",
+__all__ = ["DISTRICT_SIZE_M", "SHARED_SEEDS", "case_name", "generate_layout_case", "generate_one", "layout_json_ft", "load_case",
            "reproduce", "save_case_npz", "wind_angle_for_seed"]
