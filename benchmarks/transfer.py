@@ -69,6 +69,9 @@ class BenchConfig:
     rtt_calls: int = 300
     rtt_grids: tuple[tuple[str, int], ...] = (("1KB", 9), ("128x128x3 float32", 128), ("1MB", 296))
     seed: int = 0
+    placement: str = "shared"            # shared: OS schedules both processes | pinned: sim on CPU 0, server on 1
+    server_threads: int = 1              # the wind server's torch threads
+    server_precision: str = "auto"       # the surrogate server's arithmetic (auto: bf16 on AMX CPUs)
 
 
 def _free_port() -> int:
@@ -80,7 +83,8 @@ def _free_port() -> int:
 class ServerProcess:
     """``python -m wind_server serve ...`` on a free loopback TCP port; stopped with SIGTERM."""
 
-    def __init__(self, model: str, shm: bool, emulate_ms: float | None = None, emulation: str = "sleep") -> None:
+    def __init__(self, model: str, shm: bool, emulate_ms: float | None = None, emulation: str = "sleep",
+                 extra_args: tuple[str, ...] = (), cpus: set[int] | None = None) -> None:
         self.port = _free_port()
         self.endpoint = f"tcp/127.0.0.1:{self.port}"
         self.cmd = [sys.executable, "-m", "wind_server", "serve", "--model", model, "--replica-id",
@@ -88,8 +92,11 @@ class ServerProcess:
                     "--zenoh-connect", "", "--shm" if shm else "--no-shm"]
         if emulate_ms is not None:
             self.cmd += ["--emulate-ms", f"{emulate_ms:.3f}", "--emulate-mode", emulation]
+        self.cmd += list(extra_args)
         self.shm = shm
-        self.proc = subprocess.Popen(self.cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        pin = (lambda: os.sched_setaffinity(0, cpus)) if cpus else None
+        self.proc = subprocess.Popen(self.cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                                     preexec_fn=pin)
         line = self.proc.stdout.readline()
         if not line.startswith('{"event": "ready"'):
             try:
@@ -205,11 +212,33 @@ def _run_mode(kind: str, client: WindClient | None, cfg: BenchConfig, rl: RLSide
             "wait_s_mean": float(np.mean(waits)), "stats": dict(t.stats) if t else {}}
 
 
-def _epoch_rows(cfg: BenchConfig) -> tuple[list[dict], str, float]:
+def placement_cpus(placement: str) -> tuple[set[int] | None, set[int] | None]:
+    """(this process's CPUs, the server's CPUs) of a placement; None = leave it to the OS."""
+    if placement == "shared":
+        return None, None
+    if placement != "pinned":
+        raise ValueError(f"placement must be 'shared' or 'pinned', got {placement!r}")
+    cpus = sorted(os.sched_getaffinity(0))
+    if len(cpus) < 2:
+        raise ValueError("placement 'pinned' needs 2 CPUs (one for the sim, one for the wind server)")
+    return {cpus[0]}, {cpus[1]}
+
+
+def epoch_rows(cfg: BenchConfig) -> tuple[list[dict], str, float]:
+    """The compute-only / sequential / parallel rows (one per ``rl_over_model`` ratio), the model note and the
+    model's ms per batch. ``cfg.placement`` 'pinned' runs this process on one CPU and the server on another."""
     model_ms = 1e3 * cfg.model_s_paper * cfg.time_scale
     emulated = cfg.model == "emulated"
+    mine, theirs = placement_cpus(cfg.placement)
+    before = os.sched_getaffinity(0)
+    extra: tuple[str, ...] = ("--threads", str(cfg.server_threads))
+    if cfg.model == "surrogate":
+        extra += ("--precision", cfg.server_precision)
     srv = ServerProcess("uniform" if emulated else cfg.model, shm=False,
-                        emulate_ms=model_ms if emulated else None, emulation=cfg.emulation)
+                        emulate_ms=model_ms if emulated else None, emulation=cfg.emulation, extra_args=extra,
+                        cpus=theirs)
+    if mine:
+        os.sched_setaffinity(0, mine)
     wire_model = "emulated" if emulated else cfg.model
     rows: list[dict] = []
     try:
@@ -245,6 +274,7 @@ def _epoch_rows(cfg: BenchConfig) -> tuple[list[dict], str, float]:
                 client.close()
     finally:
         rc = srv.stop()
+        os.sched_setaffinity(0, before)
     if rc != 0:
         raise RuntimeError(f"wind server exited {rc} on SIGTERM (expected 0)")
     return rows, ("EMULATED model: %.1f ms per batch (%s)" % (model_ms, cfg.emulation) if emulated
@@ -296,13 +326,17 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--emulation", choices=("sleep", "busy"), default="sleep")
     ap.add_argument("--time-scale", type=float, default=BenchConfig.time_scale)
     ap.add_argument("--num-envs", type=int, default=BenchConfig.num_envs)
+    ap.add_argument("--placement", choices=("shared", "pinned"), default=BenchConfig.placement,
+                    help="pinned: this process (the sim) on one CPU, the wind server on another")
+    ap.add_argument("--server-precision", choices=("auto", "fp32", "bf16"), default=BenchConfig.server_precision)
     ap.add_argument("--out", default=str(ROOT / "results" / "transfer.json"))
     a = ap.parse_args(argv)
     cfg = BenchConfig(model=a.model, sim=a.sim, emulation=a.emulation, time_scale=a.time_scale,
+                      placement=a.placement, server_precision=a.server_precision,
                       num_envs=a.num_envs, epochs=5 if a.quick else BenchConfig.epochs,
                       rtt_calls=100 if a.quick else BenchConfig.rtt_calls)
     t_start = time.perf_counter()
-    rows, model_note, model_ms = _epoch_rows(cfg)
+    rows, model_note, model_ms = epoch_rows(cfg)
     rtt = _rtt(cfg)
     main_row = rows[0]
     seq, par, comp = main_row["sequential_epoch_s"], main_row["parallel_epoch_s"], main_row["compute_only_epoch_s"]

@@ -136,6 +136,7 @@ class SimConfig:
     control_hz: float = 5.0
     physics_hz: float = 40.0
     layout_file: str | None = None
+    env_layout_files: tuple[str, ...] = ()   # env i flies env_layout_files[i % len] (overrides layout_file)
     layout_seed0: int = 0
     n_layouts: int = 1024
     layout_cache: int = 1024
@@ -160,6 +161,8 @@ class SimConfig:
             raise ValueError(f"SimConfig: physics_hz / control_hz must be a positive integer, got {n_sub}")
         if self.num_envs < 1:
             raise ValueError(f"SimConfig.num_envs: must be >= 1, got {self.num_envs}")
+        if self.env_layout_files and self.workers > 1:
+            raise ValueError("SimConfig.env_layout_files assigns layouts by global env id; use workers=1 with it")
         if self.wind_source not in WIND_SOURCES:
             raise ValueError(f"SimConfig.wind_source: {self.wind_source!r} is not one of {WIND_SOURCES}")
         if self.perception.mode not in PERCEPTION_MODES:

@@ -30,7 +30,8 @@ class DistrictCore:
         n = self.n = int(num_envs or cfg.num_envs)
         self.rng = np.random.default_rng(cfg.seed)
         self.fm = ForceModel(cfg.drone)
-        self.provider = LayoutProvider(cfg.layout_file, cfg.layout_seed0, cfg.n_layouts, cfg.layout_cache)
+        self.provider = LayoutProvider(cfg.layout_file, cfg.layout_seed0, cfg.n_layouts, cfg.layout_cache,
+                                       cfg.env_layout_files)
         self.camera_mode = cfg.perception.mode == "camera"
         self.world = PyBulletWorld(n, cfg.drone, cfg.dt_physics_s)
         self.offsets = self.world.offsets_m
@@ -83,7 +84,7 @@ class DistrictCore:
     def _draw(self, env_id: int) -> tuple[Layout, WindCondition]:
         """The env's draw of its next episode (called by the wind source, possibly one episode ahead)."""
         task = self._task_for_new()
-        layout = self.provider.draw(self.rng)
+        layout = self.provider.draw(self.rng, env_id)
         c = self.cfg
         start, target = sample_start_target(self.rng, layout, c.spawn_margin_m, c.spawn_clearance_m,
                                             c.spawn_alt_range_m, min_clearance_m=c.spawn_min_clearance_m)

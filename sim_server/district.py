@@ -45,17 +45,26 @@ def rect_distance(px: np.ndarray, py: np.ndarray, rects: np.ndarray) -> np.ndarr
 
 
 class LayoutProvider:
-    """Layouts by seed (``random_layout``) with an LRU cache, or one fixed layout file for every draw."""
+    """Layouts by seed (``random_layout``) with an LRU cache, one fixed layout file for every draw, or one fixed
+    file per env (``env_layout_files``: env i flies file ``i % len``; a benchmark flying many cases in one batch)."""
 
-    def __init__(self, layout_file: str | None, seed0: int, n_layouts: int, cache: int) -> None:
+    def __init__(self, layout_file: str | None, seed0: int, n_layouts: int, cache: int,
+                 env_layout_files: tuple[str, ...] = ()) -> None:
         self.fixed: Layout | None = None
         self.fixed_wind = None
         if layout_file:
             self.fixed, self.fixed_wind = load_layout_file(layout_file)
+        per_file: dict[str, Layout] = {}
+        for f in env_layout_files:
+            if f not in per_file:
+                per_file[f] = load_layout_file(f)[0]
+        self.per_env: list[Layout] = [per_file[f] for f in env_layout_files]
         self.seed0, self.n_layouts, self.cache_size = int(seed0), int(n_layouts), int(cache)
         self._cache: OrderedDict[int, Layout] = OrderedDict()
 
-    def draw(self, rng: np.random.Generator) -> Layout:
+    def draw(self, rng: np.random.Generator, env_id: int = 0) -> Layout:
+        if self.per_env:
+            return self.per_env[int(env_id) % len(self.per_env)]
         if self.fixed is not None:
             return self.fixed
         return self.get(self.seed0 + int(rng.integers(self.n_layouts)))
@@ -63,7 +72,7 @@ class LayoutProvider:
     def warm(self, count: int | None = None) -> int:
         """Generate (cache) the first ``count`` layouts of the pool now (default: all, up to the cache size);
         each random layout takes ~3 ms. Returns how many are cached."""
-        if self.fixed is not None:
+        if self.fixed is not None or self.per_env:
             return 1
         n = min(self.n_layouts, self.cache_size, count if count is not None else self.n_layouts)
         for k in range(n):

@@ -113,6 +113,33 @@ class FieldFileWind(WindSource):
         return {"source": self.name, "path": self.path}
 
 
+class PerEnvFieldWind(WindSource):
+    """Fixed fields, one per env: env i flies ``fields[i % len(fields)]`` (its own inlet wind when it names one),
+    e.g. a benchmark flying many (layout, field) cases in one batch with ``SimConfig.env_layout_files``."""
+
+    name = "per_env_field"
+
+    def __init__(self, fields: Sequence[WindField]) -> None:
+        super().__init__()
+        if not fields:
+            raise ValueError("PerEnvFieldWind: give at least one WindField")
+        self.fields = list(fields)
+
+    def next_episodes(self, env_ids: Sequence[int]) -> list[Episode]:
+        out: list[Episode] = []
+        for i in env_ids:
+            layout, wind = self._drawn(i)
+            f = self.fields[int(i) % len(self.fields)]
+            out.append((layout, wind, None) if wind.speed_ms <= 0.0 else (layout, f.wind or wind, f))
+        return out
+
+    def field_for(self, layout: Layout, wind: WindCondition) -> WindField | None:
+        raise RuntimeError("PerEnvFieldWind serves fields by env id (next_episodes), not by (layout, wind)")
+
+    def describe(self) -> dict[str, Any]:
+        return {"source": self.name, "fields": len(self.fields)}
+
+
 class ProtocolWind(WindSource):
     """Fields from the wind server through ``protocol.transfer`` (``prefetch=True``: the paper's Fig. 2(b)).
 

@@ -100,9 +100,11 @@ def split_episodes(n: int, modes: tuple[str, ...]) -> dict[str, int]:
 
 
 def run_mode(actor: PaperLSTMPolicy, env: Any, n_episodes: int, plot_budget: int, max_steps: int,
-             bar: tqdm, stochastic: bool = False) -> tuple[list[dict[str, Any]], list[dict[str, Any]]]:
+             bar: tqdm, stochastic: bool = False, plot_envs: set[int] | None = None,
+             ) -> tuple[list[dict[str, Any]], list[dict[str, Any]]]:
     """Fly ``n_episodes`` (fixed quota per env); returns (episode records, trajectory records for plots).
-    ``stochastic``: actions sampled from the policy's Gaussian (torch's global generator) instead of its mean."""
+    ``stochastic``: actions sampled from the policy's Gaussian (torch's global generator) instead of its mean.
+    ``plot_envs``: record the first episode of exactly these env ids (instead of the first ``plot_budget``)."""
     k = env.num_envs
     quota = np.array([n_episodes // k + (1 if i < n_episodes % k else 0) for i in range(k)])
     done_count = np.zeros(k, np.int64)
@@ -115,9 +117,11 @@ def run_mode(actor: PaperLSTMPolicy, env: Any, n_episodes: int, plot_budget: int
     def begin(i: int) -> None:
         w = core.winds[i]
         wind_of[i] = (float(w.speed_ms), float(w.angle_deg)) if w is not None and core.grid.active[i] else (0.0, 0.0)
-        if len(trajs) + len(live) < plot_budget and done_count[i] < quota[i]:
+        wanted = (i in plot_envs and done_count[i] == 0) if plot_envs is not None else (
+            len(trajs) + len(live) < plot_budget and done_count[i] < quota[i])
+        if wanted:
             active = bool(core.grid.active[i])
-            live[i] = {"path": [core.pos[i].copy()], "target": core.target[i].copy(),
+            live[i] = {"env": i, "path": [core.pos[i].copy()], "target": core.target[i].copy(),
                        "buildings": core.rects[i][core.valid[i]].copy(), "size": float(core.size_m[i]),
                        "ux": core.grid.ux[i].copy() if active else None,
                        "uy": core.grid.uy[i].copy() if active else None}

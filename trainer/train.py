@@ -58,6 +58,9 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     ap.add_argument("--layout", default=None,
                     help="layout JSON (DESIGN.md) flown in every episode instead of random districts, e.g. a street "
                          "grid (python -m protocol.street_grid)")
+    ap.add_argument("--stop-at-phase", type=int, choices=(2, 3, 4), default=None,
+                    help="stop cleanly (checkpoint) as soon as the curriculum reaches this phase, e.g. 2 for a "
+                         "phase-1 checkpoint that several runs continue from (benchmarks.fig12)")
     ap.add_argument("--start-phase", type=int, choices=(1, 2, 3, 4), default=None)
     ap.add_argument("--imitation-iterations", type=int, default=None,
                     help="DAgger warm-start iterations before PPO (new runs; 0 = pure PPO as in the paper)")
@@ -204,6 +207,8 @@ def run(args: argparse.Namespace) -> int:
                     def should_stop() -> bool:
                         if deadline is not None and time.monotonic() > deadline:
                             return True
+                        if args.stop_at_phase is not None and runner.curriculum.phase >= args.stop_at_phase:
+                            return True
                         return _needs_wind(runner.curriculum.phase) != _needs_wind(start_phase)
 
                     n = runner.train(left, stop=stop, progress=not args.no_progress, should_stop=should_stop)
@@ -214,6 +219,10 @@ def run(args: argparse.Namespace) -> int:
                 ckpt = run_dir / LATEST
                 if stop.flag:
                     code = 130
+                    break
+                if args.stop_at_phase is not None and runner.curriculum.phase >= args.stop_at_phase:
+                    print(f"--stop-at-phase {args.stop_at_phase}: stopped at iteration "
+                          f"{runner.current_learning_iteration} (checkpoint {run_dir / LATEST})")
                     break
                 if deadline is not None and time.monotonic() > deadline:
                     print(f"--max-minutes reached: stopped after iteration {runner.current_learning_iteration}; "

@@ -1,0 +1,132 @@
+"""Fly a pilot through fixed (layout, wind field) cases, many cases in one vectorised batch.
+
+The engine of ``benchmarks.validation`` and ``benchmarks.fig12``. Env ``j`` of a batch flies case ``j // E``
+(``E`` episodes per case) through ``SimConfig.env_layout_files`` and ``sim_server.wind.PerEnvFieldWind``; every
+env flies exactly ONE counted episode (quota 1), so the start/target pairs depend only on the sim seed and the
+batch's list of layouts, never on the field or the pilot: the same cases flown in two fields (OpenFOAM and the
+surrogate's prediction of it) or by two pilots get identical start/target pairs, episode for episode
+(``FlightResult.starts_m`` / ``targets_m`` let a caller check it).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from tqdm import tqdm
+
+from protocol.layout import Layout
+from protocol.schemas import WindField
+
+
+@dataclass(frozen=True)
+class FlightCase:
+    """One (layout, inlet wind) case. ``group`` is the bootstrap unit (the layout's id); ``layout`` in metres."""
+
+    name: str
+    group: str
+    layout: Layout
+    angle_deg: float
+    speed_ms: float
+
+
+@dataclass
+class FlightResult:
+    """Per-episode records (case, episode, outcome, time_s, path_m) and the start/target of every env, (N, 3) m."""
+
+    records: list[dict[str, Any]]
+    starts_m: np.ndarray
+    targets_m: np.ndarray
+    trajectories: list[dict[str, Any]]
+
+
+def _layout_files(cases: list[FlightCase], folder: Path) -> list[str]:
+    paths, seen = [], {}
+    for c in cases:
+        key = id(c.layout)
+        if key not in seen:
+            p = folder / f"layout_{len(seen):04d}.json"
+            p.write_text(json.dumps(c.layout.to_json_dict()))
+            seen[key] = str(p)
+        paths.append(seen[key])
+    return paths
+
+
+def fly_cases(pilot: str, cases: list[FlightCase], fields: list[WindField], episodes_per_case: int, seed: int,
+              checkpoint: str = "checkpoints/policy.pt", max_episode_s: float | None = None,
+              plot_envs: set[int] | None = None, desc: str = "fly") -> FlightResult:
+    """Fly ``pilot`` ("policy": the checkpoint's actor with its safety filter setting; "expert": the privileged
+    planner, no filter) ``episodes_per_case`` times through each case, in its field (``fields[k]`` for
+    ``cases[k]``, m/s). Deterministic actions; no retries (a timeout is a failure)."""
+    from sim_server.wind import PerEnvFieldWind
+    from trainer.curriculum import PhaseTask
+    from trainer.envs import make_env, make_sim_config, sim_task
+    from trainer.evaluate import ExpertPilot, load_actor, run_mode, shield_config
+    from trainer.shield import ShieldedEnv
+
+    if pilot not in ("policy", "expert"):
+        raise ValueError(f"fly_cases: pilot must be 'policy' or 'expert', got {pilot!r}")
+    if len(cases) != len(fields) or not cases:
+        raise ValueError(f"fly_cases: need one field per case and at least one case ({len(cases)} cases, "
+                         f"{len(fields)} fields)")
+    e = int(episodes_per_case)
+    n = len(cases) * e
+    torch.manual_seed(seed)
+    with tempfile.TemporaryDirectory(prefix="windsar-flight-") as tmp:
+        files = _layout_files(cases, Path(tmp))
+        env_files = tuple(f for f in files for _ in range(e))
+        env_fields = [f for f in fields for _ in range(e)]
+        task = PhaseTask("random", False, False, (1.3, 20.0))   # any windy mode: each env flies its own field
+        sim_cfg = make_sim_config(n, seed, task, wind_source="none", env_layout_files=env_files)
+        if max_episode_s is not None:
+            sim_cfg = dataclasses.replace(sim_cfg, task=sim_task(task, max_episode_s))
+        env = make_env(sim_cfg, wind=PerEnvFieldWind(env_fields))
+        try:
+            starts, targets = env.core.start.copy(), env.core.target.copy()
+            cfg = None
+            if pilot == "expert":
+                actor: Any = ExpertPilot(env)
+            else:
+                actor, cfg = load_actor(checkpoint, env.get_observations())
+            shield = shield_config("config", cfg)
+            if shield.enabled:
+                env = ShieldedEnv(env, shield)
+            max_steps = 3 * int(env.max_episode_length) + 10
+            with tqdm(total=n, desc=desc, unit="ep", leave=False, dynamic_ncols=True) as bar:
+                recs, trajs = run_mode(actor, env, n, 0, max_steps, bar, plot_envs=plot_envs or set())
+        finally:
+            env.close()
+    for r in recs:
+        k = r["env"] // e
+        r.update({"case": cases[k].name, "group": cases[k].group, "episode": r["env"] % e,
+                  "case_speed_ms": cases[k].speed_ms})
+    recs.sort(key=lambda r: r["env"])
+    return FlightResult(recs, starts, targets, trajs)
+
+
+def rates(records: list[dict[str, Any]]) -> dict[str, float]:
+    """Success / collision / timeout / out-of-bounds shares of ``records``."""
+    n = max(len(records), 1)
+    return {f"{o}_rate": sum(r["outcome"] == o for r in records) / n
+            for o in ("success", "collision", "timeout", "out_of_bounds")}
+
+
+def bootstrap_gap(a: dict[str, list[float]], b: dict[str, list[float]], n_boot: int = 2000,
+                  seed: int = 0) -> tuple[float, float, float]:
+    """Mean of (a - b) over episodes and its 95 % bootstrap interval, resampling GROUPS (layouts) with
+    replacement: ``a[g]`` and ``b[g]`` are the paired per-episode values (0/1) of group ``g``."""
+    groups = sorted(a)
+    diff = np.array([np.mean(a[g]) - np.mean(b[g]) for g in groups])
+    w = np.array([len(a[g]) for g in groups], dtype=np.float64)
+    point = float(np.sum(diff * w) / np.sum(w))
+    rng = np.random.default_rng(seed)
+    idx = rng.integers(0, len(groups), size=(n_boot, len(groups)))
+    boots = np.sum(diff[idx] * w[idx], axis=1) / np.sum(w[idx], axis=1)
+    lo, hi = np.percentile(boots, [2.5, 97.5])
+    return point, float(lo), float(hi)
