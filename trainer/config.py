@@ -68,6 +68,7 @@ class CurriculumConfig:
     lr_min: float = 5e-5
     lr_cycle_iterations: int = 50
     speed_range_ms: tuple[float, float] = (1.3, 20.0)
+    fixed_phase_iterations: tuple[int, ...] = ()   # (n1, n2, n3): a fixed schedule instead of the thresholds
 
 
 @dataclass(frozen=True)

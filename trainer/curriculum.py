@@ -13,6 +13,8 @@ Phases (``task_for_phase`` gives the sim's ``TaskConfig`` fields):
 Advance rule (``Curriculum.end_iteration``): in phase k < 4, once at least ``min_iterations_per_phase``
 iterations and ``window_episodes`` finished episodes were seen in the phase, advance when the success rate over
 the last ``window_episodes`` episodes is >= ``advance_success[k - 1]``. The window is cleared on advancing.
+With ``fixed_phase_iterations = (n1, n2, n3)`` the thresholds are ignored and phase k lasts exactly ``n_k``
+iterations (a schedule: two runs compared sample for sample, e.g. ``benchmarks.fig12``).
 The state is a plain dict (``state_dict``/``load_state_dict``) stored in every checkpoint, so ``--resume``
 continues in the same phase with the same window.
 """
@@ -70,6 +72,10 @@ class Curriculum:
     def __init__(self, cfg: CurriculumConfig) -> None:
         if len(cfg.advance_success) != 3:
             raise ValueError(f"advance_success needs 3 thresholds (1->2, 2->3, 3->4), got {cfg.advance_success}")
+        if cfg.fixed_phase_iterations and (len(cfg.fixed_phase_iterations) != 3
+                                           or min(cfg.fixed_phase_iterations) < 1):
+            raise ValueError("fixed_phase_iterations needs 3 positive iteration counts (phases 1, 2, 3), got "
+                             f"{cfg.fixed_phase_iterations}")
         self.cfg = cfg
         self.phase = cfg.start_phase
         self.iterations_in_phase = 0
@@ -98,9 +104,13 @@ class Curriculum:
         if self.phase >= 4:
             return False
         threshold = self.cfg.advance_success[self.phase - 1]
-        ready = (self.iterations_in_phase >= self.cfg.min_iterations_per_phase
-                 and len(self.window) >= self.cfg.window_episodes)
-        if ready and self.success_rate >= threshold:
+        if self.cfg.fixed_phase_iterations:
+            threshold = float("nan")
+            advance = self.iterations_in_phase >= self.cfg.fixed_phase_iterations[self.phase - 1]
+        else:
+            advance = (self.iterations_in_phase >= self.cfg.min_iterations_per_phase
+                       and len(self.window) >= self.cfg.window_episodes and self.success_rate >= threshold)
+        if advance:
             self.history.append({"iteration": iteration, "from_phase": self.phase, "to_phase": self.phase + 1,
                                  "success_rate": self.success_rate, "threshold": threshold,
                                  "episodes_in_phase": self.episodes_in_phase})

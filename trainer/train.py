@@ -61,6 +61,9 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     ap.add_argument("--stop-at-phase", type=int, choices=(2, 3, 4), default=None,
                     help="stop cleanly (checkpoint) as soon as the curriculum reaches this phase, e.g. 2 for a "
                          "phase-1 checkpoint that several runs continue from (benchmarks.fig12)")
+    ap.add_argument("--phase-iterations", default=None,
+                    help="N1,N2,N3: a fixed schedule (phase k lasts Nk iterations) instead of the success "
+                         "thresholds; also applies to a resumed run")
     ap.add_argument("--start-phase", type=int, choices=(1, 2, 3, 4), default=None)
     ap.add_argument("--imitation-iterations", type=int, default=None,
                     help="DAgger warm-start iterations before PPO (new runs; 0 = pure PPO as in the paper)")
@@ -115,8 +118,18 @@ def resolve_config(args: argparse.Namespace) -> tuple[TrainConfig, Path, Path | 
         except LayoutError as e:
             raise SystemExit(f"error: --layout: {e}") from None
         changes["sim_overrides"] = {**cfg.sim_overrides, "layout_file": str(args.layout)}
+    if args.phase_iterations is not None:
+        try:
+            sched = tuple(int(v) for v in args.phase_iterations.split(","))
+        except ValueError:
+            raise SystemExit(f"error: --phase-iterations: expected N1,N2,N3, got {args.phase_iterations!r}") from None
+        if len(sched) != 3 or min(sched) < 1:
+            raise SystemExit(f"error: --phase-iterations: need 3 positive counts, got {args.phase_iterations!r}")
+        changes["curriculum"] = dataclasses.replace(changes.get("curriculum", cfg.curriculum),
+                                                    fixed_phase_iterations=sched)
     if args.start_phase is not None and resume_path is None:
-        changes["curriculum"] = dataclasses.replace(cfg.curriculum, start_phase=args.start_phase)
+        changes["curriculum"] = dataclasses.replace(changes.get("curriculum", cfg.curriculum),
+                                                    start_phase=args.start_phase)
     return cfg.replace(**changes), run_dir, resume_path
 
 

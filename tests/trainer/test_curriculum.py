@@ -101,3 +101,14 @@ def test_config_rejects_bad_values() -> None:
         TrainConfig(num_envs=10, ppo=PPOConfig(num_mini_batches=4))
     with pytest.raises(ValueError, match="unknown key"):
         TrainConfig.from_json_dict({"num_envz": 3})
+
+
+def test_fixed_schedule_ignores_thresholds() -> None:
+    from trainer.config import CurriculumConfig
+    from trainer.curriculum import Curriculum
+
+    c = Curriculum(CurriculumConfig(fixed_phase_iterations=(2, 3, 1), start_phase=2))
+    advanced = [c.end_iteration(i, 0, 4) for i in range(5)]   # never a success: thresholds would hold phase 2
+    assert advanced == [False, False, True, True, False] and c.phase == 4
+    with pytest.raises(ValueError, match="fixed_phase_iterations"):
+        Curriculum(CurriculumConfig(fixed_phase_iterations=(2, 3)))

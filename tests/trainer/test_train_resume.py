@@ -114,3 +114,13 @@ def test_max_iterations_extends_a_finished_run(tmp_path: Path) -> None:
     meta = json.loads((run / "latest.json").read_text())
     assert meta["iteration"] == 2 and meta["train_config"]["max_iterations"] == 2
     assert meta["train_config"]["shield"]["enabled"]
+
+
+def test_street_grid_trains(tmp_path: Path) -> None:
+    """A street-grid layout (blocks up to the edge: spawns at street mouths) trains through trainer.train."""
+    run = tmp_path / "grid"
+    layout = REPO / "data" / "manhattan" / "manhattan.json"
+    assert train_main(TINY + ["--run-dir", str(run), "--iterations", "1", "--layout", str(layout)]) == 0
+    meta = json.loads((run / "latest.json").read_text())
+    assert meta["train_config"]["sim_overrides"]["layout_file"] == str(layout)
+    assert meta["iteration"] == 1

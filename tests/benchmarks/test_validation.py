@@ -1,0 +1,70 @@
+"""The validation engine: paired episodes across fields, the bootstrap gap, and the quick benchmark end to end
+(one test layout, one Manhattan case: what CI runs)."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from benchmarks.flight import FlightCase, bootstrap_gap, fly_cases
+from protocol.layout import WindCondition, load_layout_file, random_layout
+from protocol.schemas import WindField
+
+REPO = Path(__file__).resolve().parents[2]
+
+
+def test_bootstrap_gap_hand_computed() -> None:
+    # two layouts, surrogate always succeeds, OpenFOAM half the time in each: the gap is 0.5 in every resample
+    a = {"A": [1.0, 1.0], "B": [1.0, 1.0, 1.0, 1.0]}
+    b = {"A": [1.0, 0.0], "B": [0.0, 1.0, 0.0, 1.0]}
+    point, lo, hi = bootstrap_gap(a, b, n_boot=200)
+    assert point == pytest.approx(0.5) and lo == pytest.approx(0.5) and hi == pytest.approx(0.5)
+    # episode-weighted: layout A gap 1 (1 episode), B gap 0 (3 episodes) -> 0.25
+    point, lo, hi = bootstrap_gap({"A": [1.0], "B": [1.0, 1.0, 1.0]}, {"A": [0.0], "B": [1.0, 1.0, 1.0]})
+    assert point == pytest.approx(0.25) and lo == pytest.approx(0.0) and hi == pytest.approx(1.0)
+
+
+def test_same_start_targets_in_every_field_and_by_every_pilot() -> None:
+    lay_a, lay_b = random_layout(5), random_layout(6)
+    cases = [FlightCase("a", "A", lay_a, 30.0, 8.0), FlightCase("b", "B", lay_b, 200.0, 8.0)]
+    calm = [WindField.uniform(WindCondition(c.angle_deg, 0.5)) for c in cases]
+    strong = [WindField.uniform(WindCondition(c.angle_deg, 12.0)) for c in cases]
+    runs = [fly_cases("expert", cases, f, 2, seed=3, max_episode_s=4.0) for f in (calm, strong)]
+    runs.append(fly_cases("policy", cases, strong, 2, seed=3, max_episode_s=4.0))
+    for r in runs[1:]:
+        np.testing.assert_array_equal(r.starts_m, runs[0].starts_m)
+        np.testing.assert_array_equal(r.targets_m, runs[0].targets_m)
+    assert [x["case"] for x in runs[0].records] == ["a", "a", "b", "b"]
+    assert len({tuple(s) for s in runs[0].starts_m}) == 4          # four different episodes
+
+
+def test_manhattan_case_flies_in_trainer_evaluate(tmp_path: Path) -> None:
+    field = REPO / "data" / "manhattan" / "cfd" / "nw_10ms.npz"
+    cmd = [sys.executable, "-m", "trainer.evaluate", "--episodes", "2", "--seed", "1", "--num-envs", "2",
+           "--layout", "data/manhattan/manhattan.json", "--wind-field", str(field), "--out", str(tmp_path),
+           "--max-episode-s", "6", "--plots", "1", "--pilot", "expert"]
+    res = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=180)
+    assert res.returncode == 0, res.stderr[-2000:]
+    assert json.loads(res.stdout.strip().splitlines()[-1])["episodes"] == 2
+    lay, _ = load_layout_file(REPO / "data" / "manhattan" / "manhattan.json")
+    assert lay.n_buildings == 48
+
+
+def test_quick_validation_benchmark_writes_the_issue_keys(tmp_path: Path) -> None:
+    out = tmp_path / "validation.json"
+    res = subprocess.run([sys.executable, "-m", "benchmarks.validation", "--quick", "--out", str(out)], cwd=REPO,
+                         capture_output=True, text=True, timeout=600)
+    assert res.returncode == 0, res.stderr[-3000:]
+    d = json.loads(out.read_text())
+    for k in ("policy_success_cfd", "policy_success_surrogate", "success_gap", "success_gap_ci95",
+              "planner_success_cfd", "planner_success_surrogate", "planner_success_gap", "collision_gap",
+              "planner_collision_gap", "cases", "manhattan", "by_speed"):
+        assert k in d, k
+    assert d["test_layouts"] == 1 and set(d["manhattan"]) == {"nw_5ms"}
+    assert d["success_gap"] == pytest.approx(d["policy_success_surrogate"] - d["policy_success_cfd"])
+    assert out.with_suffix(".png").is_file()
