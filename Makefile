@@ -38,7 +38,7 @@ test: setup  ## the test suite (unit + integration over real zenoh; slow tests e
 test-all: setup  ## every test, slow ones included
 	$(PY) -m pytest -q
 
-BENCHES := transfer sim_speed wind_speed wind_accuracy train_speed fuzz_server
+BENCHES := transfer sim_speed wind_speed wind_accuracy train_speed fuzz_server table1 validation
 
 bench: setup  ## every benchmark in full (tens of minutes); results/NAME.json
 	for b in $(BENCHES); do $(PY) -m benchmarks.$$b || exit 1; done

@@ -31,7 +31,7 @@ from typing import Any
 
 import numpy as np
 
-from benchmarks.flight import FlightCase, bootstrap_gap, fly_cases, rates
+from benchmarks.flight import FlightCase, bootstrap_gap, fly_cases, json_safe, rates
 
 ROOT = Path(__file__).resolve().parents[1]
 WIND_MODELS = ("analytic", "surrogate")
@@ -97,6 +97,9 @@ def train_both(cfg: Fig12Config) -> float:
     for model, p, log in procs:
         rc = p.wait()
         log.close()
+        wall_f = ROOT / cfg.runs_dir / model / "fig12_wall.json"
+        prev = json.loads(wall_f.read_text())["wall_s"] if wall_f.is_file() else 0.0
+        wall_f.write_text(json.dumps({"wall_s": prev + time.monotonic() - t0}))
         if rc != 0:
             raise RuntimeError(f"fig12: training {model} exited {rc}; see {ROOT / cfg.runs_dir / (model + '.log')}")
     return time.monotonic() - t0
@@ -162,6 +165,12 @@ def fly_in_cfd(cfg: Fig12Config) -> dict[str, Any]:
     return out
 
 
+def _wall(cfg: Fig12Config, model: str) -> float | None:
+    """Wall seconds of the run's training over every invocation (side by side with the other run)."""
+    f = ROOT / cfg.runs_dir / model / "fig12_wall.json"
+    return float(json.loads(f.read_text())["wall_s"]) if f.is_file() else None
+
+
 def _mean_reward(rows: list[dict[str, Any]]) -> float | None:
     v = [r["mean_reward"] for r in rows if isinstance(r.get("mean_reward"), float) and r["mean_reward"] == r["mean_reward"]]
     return float(np.mean(v)) if v else None
@@ -201,6 +210,7 @@ def main(argv: list[str] | None = None) -> int:
     cur = curves(cfg)
     out = {**{f"{k}_success_cfd": v["success_cfd"] for k, v in flights.items() if isinstance(v, dict)},
            "flights": flights, "training_wall_s_this_invocation": train_s,
+           "training_wall_s": {m: _wall(cfg, m) for m in WIND_MODELS},
            "training": {m: {"iterations": len(rows), "samples": _samples(cfg, m, len(rows)),
                             "compute_s": float(sum(r["collect_s"] + r["learn_s"] for r in rows)),
                             "final_phase": rows[-1]["phase"] if rows else None,
@@ -208,7 +218,7 @@ def main(argv: list[str] | None = None) -> int:
            "config": asdict(cfg), "command": "python -m benchmarks.fig12"}
     p = Path(a.out)
     p.parent.mkdir(parents=True, exist_ok=True)
-    p.write_text(json.dumps(out, indent=1))
+    p.write_text(json.dumps(json_safe(out), indent=1))
     fig12_figure(p.with_suffix(".png"), cur, flights)
     print(f"{'pilot':<22}{'success in OpenFOAM':>21}{'Manhattan':>11}")
     for k, v in flights.items():

@@ -110,6 +110,17 @@ def fly_cases(pilot: str, cases: list[FlightCase], fields: list[WindField], epis
     return FlightResult(recs, starts, targets, trajs)
 
 
+def json_safe(x: Any) -> Any:
+    """``x`` with every NaN / inf float replaced by None (strict JSON), recursively."""
+    if isinstance(x, float):
+        return x if np.isfinite(x) else None
+    if isinstance(x, dict):
+        return {k: json_safe(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [json_safe(v) for v in x]
+    return x
+
+
 def rates(records: list[dict[str, Any]]) -> dict[str, float]:
     """Success / collision / timeout / out-of-bounds shares of ``records``."""
     n = max(len(records), 1)

@@ -29,6 +29,8 @@ from typing import Any, Callable
 
 import numpy as np
 
+from benchmarks.flight import json_safe
+
 ROOT = Path(__file__).resolve().parents[1]
 MODELS = ("analytic", "surrogate", "superposition", "openfoam")
 
@@ -40,6 +42,7 @@ class Table1Config:
     timing_cases: int = 20           # test cases timed per model (superposition: a quarter of them)
     transfer_epochs: int = 30
     transfer_envs: int = 4
+    transfer_repeats: int = 4
     placements: tuple[str, ...] = ("shared", "pinned")
     strong_factor: float = 1.2
     quick: bool = False
@@ -113,23 +116,44 @@ def precision_and_time(cfg: Table1Config) -> tuple[dict[str, Any], dict[str, flo
 
 
 def transfer_delays(cfg: Table1Config) -> dict[str, Any]:
-    """Per served model and placement: epoch times (s) and the delay over compute-only (s and %)."""
+    """Per served model and placement: epoch times (s) and the delay over compute-only (s and %).
+
+    The RL epoch of every row is sized from ONE model time (the first measurement's), so that the placements
+    are compared on the same epoch; each (model, placement) is measured ``repeats`` times, alternating the
+    placements, and the rows keep every repeat and their mean."""
+    from tqdm import tqdm
+
     from benchmarks.transfer import BenchConfig, epoch_rows
 
     out: dict[str, Any] = {}
+    bar = tqdm(total=2 * cfg.transfer_repeats * len(cfg.placements), desc="transfer rows", unit="row",
+               file=sys.stderr, dynamic_ncols=True)
     for model in ("analytic", "surrogate"):
-        for placement in cfg.placements:
-            bc = BenchConfig(model=model, sim="real", num_envs=cfg.transfer_envs, rl_over_model=(1.2,),
-                             epochs=cfg.transfer_epochs, placement=placement)
-            rows, note, model_ms = epoch_rows(bc)
-            r = rows[0]
-            comp = r["compute_only_epoch_s"]
-            out[f"{model}/{placement}"] = {
-                "model_ms_per_batch": model_ms, "compute_only_epoch_s": comp,
-                "sequential_epoch_s": r["sequential_epoch_s"], "parallel_epoch_s": r["parallel_epoch_s"],
-                "sequential_delay_s": r["sequential_epoch_s"] - comp, "prefetch_delay_s": r["parallel_epoch_s"] - comp,
-                "parallel_vs_compute_pct": 100 * (r["parallel_epoch_s"] - comp) / comp,
-                "hidden_fraction": r["hidden_fraction"], "note": note, "rl_note": r["rl_note"]}
+        sizing: float | None = None
+        reps: dict[str, list[dict[str, float]]] = {p: [] for p in cfg.placements}
+        notes: dict[str, str] = {}
+        for _ in range(cfg.transfer_repeats):
+            for placement in cfg.placements:
+                bc = BenchConfig(model=model, sim="real", num_envs=cfg.transfer_envs, rl_over_model=(1.2,),
+                                 epochs=cfg.transfer_epochs, placement=placement, epoch_model_ms=sizing)
+                rows, note, model_ms = epoch_rows(bc)
+                sizing = model_ms if sizing is None else sizing
+                r = rows[0]
+                comp = r["compute_only_epoch_s"]
+                reps[placement].append({
+                    "model_ms_per_batch": r["model_ms_measured"], "compute_only_epoch_s": comp,
+                    "sequential_epoch_s": r["sequential_epoch_s"], "parallel_epoch_s": r["parallel_epoch_s"],
+                    "sequential_delay_s": r["sequential_epoch_s"] - comp,
+                    "prefetch_delay_s": r["parallel_epoch_s"] - comp,
+                    "parallel_vs_compute_pct": 100 * (r["parallel_epoch_s"] - comp) / comp,
+                    "hidden_fraction": r["hidden_fraction"]})
+                notes[placement] = r["rl_note"]
+                bar.update(1)
+        for placement, rr in reps.items():
+            mean = {k: float(np.median([x[k] for x in rr])) for k in rr[0]}   # median over the repeats
+            out[f"{model}/{placement}"] = {**mean, "repeats": rr, "epoch_sized_from_model_ms": sizing,
+                                           "rl_note": notes[placement]}
+    bar.close()
     return out
 
 
@@ -152,7 +176,7 @@ def main(argv: list[str] | None = None) -> int:
     a = ap.parse_args(argv)
     cfg = Table1Config(quick=a.quick)
     if a.quick:
-        cfg = dataclasses.replace(cfg, timing_cases=2, transfer_epochs=5, placements=("pinned",))
+        cfg = dataclasses.replace(cfg, timing_cases=2, transfer_epochs=5, placements=("pinned",), transfer_repeats=1)
     t0 = time.monotonic()
     acc, ms = precision_and_time(cfg)
     delays = transfer_delays(cfg)
@@ -173,7 +197,7 @@ def main(argv: list[str] | None = None) -> int:
     _print(out, cfg)
     p = Path(a.out)
     p.parent.mkdir(parents=True, exist_ok=True)
-    p.write_text(json.dumps(out, indent=1))
+    p.write_text(json.dumps(json_safe(out), indent=1))
     return 0
 
 

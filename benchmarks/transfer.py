@@ -72,6 +72,7 @@ class BenchConfig:
     placement: str = "shared"            # shared: OS schedules both processes | pinned: sim on CPU 0, server on 1
     server_threads: int = 1              # the wind server's torch threads
     server_precision: str = "auto"       # the surrogate server's arithmetic (auto: bf16 on AMX CPUs)
+    epoch_model_ms: float | None = None  # size the RL epoch from this model time instead of the measured one
 
 
 def _free_port() -> int:
@@ -256,9 +257,12 @@ def epoch_rows(cfg: BenchConfig) -> tuple[list[dict], str, float]:
                         client.solve_many(items, model=wire_model)
                         ts.append(time.perf_counter() - t0)
                     model_ms = 1e3 * float(np.median(ts))
+                sizing_ms = cfg.epoch_model_ms if cfg.epoch_model_ms is not None else model_ms
                 for ratio in cfg.rl_over_model:
                     if cfg.sim == "real":
-                        rows.append(_real_sim_row(cfg, client, wire_model, model_ms, ratio))
+                        row = _real_sim_row(cfg, client, wire_model, sizing_ms, ratio)
+                        row["model_ms_measured"] = model_ms
+                        rows.append(row)
                         continue
                     rl = RLSide(cfg, ratio * model_ms / 1e3)
                     res = {k: _run_mode(k, client, cfg, rl, wire_model)

@@ -26,7 +26,7 @@ from typing import Any
 
 import numpy as np
 
-from benchmarks.flight import FlightCase, bootstrap_gap, fly_cases, rates
+from benchmarks.flight import FlightCase, bootstrap_gap, fly_cases, json_safe, rates
 from protocol.layout import Layout, WindCondition, load_layout_file, random_layout
 from protocol.schemas import WindField
 
@@ -230,7 +230,7 @@ def run(cfg: ValidationConfig, out_path: Path) -> int:
     _table(out)
     out_path.parent.mkdir(parents=True, exist_ok=True)
     tmp = out_path.with_suffix(".json.tmp")
-    tmp.write_text(json.dumps(out, indent=1))
+    tmp.write_text(json.dumps(json_safe(out), indent=1))
     tmp.replace(out_path)
     validation_figure(out_path.with_suffix(".png"), test_items, test_fields, test_res, man_items, man_fields, man_res)
     return 0
