@@ -3,6 +3,7 @@ real (OpenFOAM) wind.
 
     python -m benchmarks.fig12 [--phase1 runs/fig12/phase1/latest.pt] [--iterations 600] [--schedule 150,150]
                                [--episodes 10] [--quick] [--out results/fig12.json]
+    python -m benchmarks.fig12 --shipped     # no training: fly the committed pilots (checkpoints/fig12), ~8 min
 
 1. Two training runs continue the SAME phase-1 checkpoint (make one: ``python -m trainer.train --run-dir
    runs/fig12/phase1 --stop-at-phase 2``) through phases 2-4 with PPO (the paper's algorithm, from the
@@ -47,6 +48,7 @@ class Fig12Config:
     episodes: int = 10                 # per (test case, speed) in the OpenFOAM flights
     manhattan_episodes: int = 25
     quick: bool = False
+    shipped: bool = False              # fly the committed pilots (checkpoints/fig12) instead of training
 
 
 def _meta(run_dir: Path) -> dict[str, Any] | None:
@@ -105,10 +107,21 @@ def train_both(cfg: Fig12Config) -> float:
     return time.monotonic() - t0
 
 
+SHIPPED = ROOT / "checkpoints" / "fig12"
+"""The three pilots of the measured Fig. 12 (actor weights + config + training logs), for ``--shipped``."""
+
+
+def pilot_paths(cfg: Fig12Config) -> dict[str, Path]:
+    if cfg.shipped:
+        return {"phase1_start": SHIPPED / "phase1.pt", **{f"{m}_trained": SHIPPED / f"{m}.pt" for m in WIND_MODELS}}
+    return {"phase1_start": ROOT / cfg.phase1,
+            **{f"{m}_trained": ROOT / cfg.runs_dir / m / "latest.pt" for m in WIND_MODELS}}
+
+
 def curves(cfg: Fig12Config) -> dict[str, list[dict[str, Any]]]:
     out = {}
     for model in WIND_MODELS:
-        p = ROOT / cfg.runs_dir / model / "metrics.jsonl"
+        p = SHIPPED / f"{model}_train_log.jsonl" if cfg.shipped else ROOT / cfg.runs_dir / model / "metrics.jsonl"
         out[model] = [json.loads(x) for x in p.read_text().splitlines() if x.strip()] if p.is_file() else []
     return out
 
@@ -128,8 +141,7 @@ def fly_in_cfd(cfg: Fig12Config) -> dict[str, Any]:
                         c.layout.district_size_m / c.ux.shape[0], wind=WindCondition(fc.angle_deg, fc.speed_ms),
                         model="openfoam") for fc, c in items]
     cases = [fc for fc, _ in items]
-    pilots = {"phase1_start": ROOT / cfg.phase1,
-              **{f"{m}_trained": ROOT / cfg.runs_dir / m / "latest.pt" for m in WIND_MODELS}}
+    pilots = pilot_paths(cfg)
     res = {}
     for name, ck in pilots.items():
         r = fly_cases("policy", cases, fields, cfg.episodes, vcfg.seed, str(ck), desc=f"{name} in OpenFOAM")
@@ -167,7 +179,7 @@ def fly_in_cfd(cfg: Fig12Config) -> dict[str, Any]:
 
 def _wall(cfg: Fig12Config, model: str) -> float | None:
     """Wall seconds of the run's training over every invocation (side by side with the other run)."""
-    f = ROOT / cfg.runs_dir / model / "fig12_wall.json"
+    f = (SHIPPED / f"{model}_wall.json") if cfg.shipped else ROOT / cfg.runs_dir / model / "fig12_wall.json"
     return float(json.loads(f.read_text())["wall_s"]) if f.is_file() else None
 
 
@@ -177,7 +189,8 @@ def _mean_reward(rows: list[dict[str, Any]]) -> float | None:
 
 
 def _samples(cfg: Fig12Config, model: str, iterations: int) -> int | None:
-    meta = _meta(ROOT / cfg.runs_dir / model)
+    p = (SHIPPED / f"{model}.json") if cfg.shipped else ROOT / cfg.runs_dir / model / "latest.json"
+    meta = json.loads(p.read_text()) if p.is_file() else None
     if meta is None:
         return None
     tc = meta["train_config"]
@@ -192,15 +205,18 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--schedule", default=None, help="N2,N3: iterations of phases 2 and 3 (default 150,150)")
     ap.add_argument("--episodes", type=int, default=None)
     ap.add_argument("--quick", action="store_true", help="3 + 1 + 1 iterations, one test layout, 2 episodes")
+    ap.add_argument("--shipped", action="store_true",
+                    help="no training: fly the committed pilots of checkpoints/fig12 (and plot their logs)")
     ap.add_argument("--out", default=str(ROOT / "results" / "fig12.json"))
     a = ap.parse_args(argv)
     sched = tuple(int(v) for v in a.schedule.split(",")) if a.schedule else ((1, 1) if a.quick else
                                                                            Fig12Config.schedule)
     cfg = Fig12Config(phase1=a.phase1, runs_dir=a.runs_dir,
                       iterations=a.iterations or (3 if a.quick else Fig12Config.iterations), schedule=sched,
-                      episodes=a.episodes or (2 if a.quick else Fig12Config.episodes), quick=a.quick)
+                      episodes=a.episodes or (2 if a.quick else Fig12Config.episodes), quick=a.quick,
+                      shipped=a.shipped)
     try:
-        train_s = train_both(cfg)
+        train_s = 0.0 if cfg.shipped else train_both(cfg)
         flights = fly_in_cfd(cfg)
     except (FileNotFoundError, RuntimeError, ValueError) as e:
         print(f"error: {e}", file=sys.stderr)

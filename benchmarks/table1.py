@@ -21,6 +21,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import os
 import sys
 import time
 from dataclasses import asdict, dataclass
@@ -175,8 +176,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", default=str(ROOT / "results" / "table1.json"))
     a = ap.parse_args(argv)
     cfg = Table1Config(quick=a.quick)
+    if len(os.sched_getaffinity(0)) < 2:      # nothing to pin to: one CPU
+        cfg = dataclasses.replace(cfg, placements=("shared",))
     if a.quick:
-        cfg = dataclasses.replace(cfg, timing_cases=2, transfer_epochs=5, placements=("pinned",), transfer_repeats=1)
+        cfg = dataclasses.replace(cfg, timing_cases=2, transfer_epochs=5, placements=cfg.placements[-1:],
+                                  transfer_repeats=1)
     t0 = time.monotonic()
     acc, ms = precision_and_time(cfg)
     delays = transfer_delays(cfg)

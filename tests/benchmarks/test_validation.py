@@ -68,3 +68,29 @@ def test_quick_validation_benchmark_writes_the_issue_keys(tmp_path: Path) -> Non
     assert d["test_layouts"] == 1 and set(d["manhattan"]) == {"nw_5ms"}
     assert d["success_gap"] == pytest.approx(d["policy_success_surrogate"] - d["policy_success_cfd"])
     assert out.with_suffix(".png").is_file()
+
+
+def test_fig12_flies_the_shipped_pilots(tmp_path: Path) -> None:
+    out = tmp_path / "fig12.json"
+    res = subprocess.run([sys.executable, "-m", "benchmarks.fig12", "--shipped", "--quick", "--out", str(out)],
+                         cwd=REPO, capture_output=True, text=True, timeout=600)
+    assert res.returncode == 0, res.stderr[-3000:]
+    d = json.loads(out.read_text())
+    assert set(d["flights"]) >= {"phase1_start", "analytic_trained", "surrogate_trained",
+                                 "surrogate_minus_analytic_success_cfd"}
+    assert d["training"]["analytic"]["samples"] == d["training"]["surrogate"]["samples"] == 600 * 64 * 64
+    assert out.with_suffix(".png").is_file()
+
+
+def test_table1_quick_has_every_row_and_column(tmp_path: Path) -> None:
+    out = tmp_path / "table1.json"
+    res = subprocess.run([sys.executable, "-m", "benchmarks.table1", "--quick", "--out", str(out)], cwd=REPO,
+                         capture_output=True, text=True, timeout=600)
+    assert res.returncode == 0, res.stderr[-3000:]
+    rows = json.loads(out.read_text())["rows"]
+    assert set(rows) == {"analytic", "surrogate", "superposition", "openfoam"}
+    for name in ("analytic", "surrogate"):
+        (t,) = rows[name]["transfer"].values()
+        assert t["sequential_delay_s"] > t["prefetch_delay_s"]      # the prefetch hides part of the wait
+    assert rows["surrogate"]["rel_l2_test"] < rows["analytic"]["rel_l2_test"] < rows["superposition"]["rel_l2_test"]
+    assert rows["openfoam"]["ms_per_case"] > 1000 * rows["surrogate"]["ms_per_case"]
