@@ -32,28 +32,40 @@ from collections import Counter
 from pathlib import Path
 from typing import Any
 
+from typing import TYPE_CHECKING
+
 import numpy as np
-import torch
-from tqdm import tqdm
 
 from trainer.config import ShieldConfig, TrainConfig, save_json_atomic
 from trainer.curriculum import PHASE4_CYCLE, PhaseTask
-from trainer.envs import DEFAULT_ENDPOINT, WindLink, make_env, make_sim_config, sim_task
-from trainer.model import PaperLSTMPolicy
-from trainer.plots import trajectory_plot
-from trainer.shield import ShieldedEnv
+from trainer.eval_cli import OUTCOMES, InputError, parse_args, parse_outcomes, validate_inputs
+
+if TYPE_CHECKING:   # torch, the simulator and matplotlib load only once the inputs are checked (eval_cli)
+    from tqdm import tqdm
+
+    from trainer.model import PaperLSTMPolicy
 
 EVAL_LAYOUT_SEED0 = 1_000_000_000
-OUTCOMES = ("success", "collision", "timeout", "out_of_bounds")
+__all__ = ["EVAL_LAYOUT_SEED0", "OUTCOMES", "ExpertPilot", "InputError", "evaluate", "load_actor", "main",
+           "parse_args", "parse_outcomes", "run_mode", "shield_config", "split_episodes", "summarize"]
 
 
 def load_actor(checkpoint: str | Path, obs: Any) -> tuple[PaperLSTMPolicy, TrainConfig]:
-    """The actor of a training checkpoint (its config from the checkpoint's ``infos``), in eval mode."""
+    """The actor of a training checkpoint (its config from the checkpoint's ``infos``), in eval mode. Loaded with
+    ``weights_only=True``: a checkpoint can hold tensors and plain containers only, never code to run."""
+    import torch
+
+    from trainer.model import PaperLSTMPolicy
+
     path = Path(checkpoint)
     if not path.is_file():
-        raise FileNotFoundError(f"checkpoint {path} not found; train one (python -m trainer.train) or pass "
+        raise FileNotFoundError(f"checkpoint {path} not found; train one (python -m trainer.main) or pass "
                                 "--checkpoint")
-    ck = torch.load(path, map_location="cpu", weights_only=False)
+    try:
+        ck = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as e:  # noqa: BLE001  (torch raises many kinds; all mean: not a safe policy checkpoint)
+        raise ValueError(f"checkpoint {path} cannot be loaded safely ({type(e).__name__}: "
+                         f"{str(e).splitlines()[0][:200]}); use a checkpoint written by trainer.train") from None
     infos = ck.get("infos") or {}
     if "train_config" not in infos:
         raise ValueError(f"{path} has no infos['train_config']; it was not written by trainer.train")
@@ -74,7 +86,9 @@ class ExpertPilot:
 
         self.expert = PlanningExpert(env.core)
 
-    def __call__(self, obs: Any) -> torch.Tensor:
+    def __call__(self, obs: Any) -> Any:
+        import torch
+
         return torch.as_tensor(self.expert.actions())
 
     def reset(self, dones: Any = None) -> None:
@@ -126,6 +140,8 @@ def run_mode(actor: PaperLSTMPolicy, env: Any, n_episodes: int, plot_budget: int
                        "ux": core.grid.ux[i].copy() if active else None,
                        "uy": core.grid.uy[i].copy() if active else None}
 
+    import torch
+
     obs = env.get_observations()
     actor.reset()
     for i in range(k):
@@ -167,17 +183,6 @@ def run_mode(actor: PaperLSTMPolicy, env: Any, n_episodes: int, plot_budget: int
     return records, trajs
 
 
-def parse_outcomes(text: str | None) -> tuple[str, ...]:
-    """``"timeout,collision"`` -> ("timeout", "collision"); raises ValueError naming an unknown outcome."""
-    if not text:
-        return ()
-    names = tuple(t.strip() for t in text.split(",") if t.strip())
-    bad = [n for n in names if n not in OUTCOMES]
-    if bad:
-        raise ValueError(f"--plot-outcomes: unknown outcome(s) {bad}; choose from {list(OUTCOMES)}")
-    return names
-
-
 def summarize(records: list[dict[str, Any]]) -> dict[str, Any]:
     n = len(records)
     rate = {o: sum(r["outcome"] == o for r in records) / n if n else float("nan") for o in OUTCOMES}
@@ -188,46 +193,18 @@ def summarize(records: list[dict[str, Any]]) -> dict[str, Any]:
             "mean_path_m": float(np.mean([r["path_m"] for r in succ])) if succ else None}
 
 
-def parse_args(argv: list[str] | None) -> argparse.Namespace:
-    ap = argparse.ArgumentParser(description="Evaluate a WindSAR policy; prints one JSON line last.")
-    ap.add_argument("--checkpoint", default="checkpoints/policy.pt")
-    ap.add_argument("--episodes", type=int, default=200)
-    ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--layout", default=None, help="layout JSON (DESIGN.md) for every episode")
-    ap.add_argument("--wind-field", default=None, help="npz with Ux, Uy, dx_m flown instead of the wind server")
-    ap.add_argument("--wind", choices=("surrogate", "none", "uniform", "analytic"), default="surrogate")
-    ap.add_argument("--out", default="results", help="directory for eval.json and eval_traj_*.png")
-    ap.add_argument("--num-envs", type=int, default=25, help="vectorised envs (episodes are split over them)")
-    ap.add_argument("--plots", type=int, default=6, help="trajectory PNGs to write")
-    ap.add_argument("--plot-outcomes", default=None,
-                    help="plot only episodes with these outcomes, comma-separated (e.g. timeout,out_of_bounds): "
-                         "every trajectory is kept in memory and the first --plots matching ones are drawn")
-    ap.add_argument("--wind-endpoint", default=DEFAULT_ENDPOINT)
-    ap.add_argument("--wind-precision", choices=("fp32", "bf16", "auto"), default="fp32",
-                    help="arithmetic of the surrogate server this run starts (fp32: the same figures on every CPU)")
-    ap.add_argument("--pilot", choices=("policy", "expert"), default="policy",
-                    help="expert: fly the privileged planning pilot (trainer/expert.py) as a reference instead")
-    ap.add_argument("--shield", choices=("config", "on", "off"), default="config",
-                    help="the safety filter (trainer/shield.py): as the checkpoint's config says, or forced on/off")
-    ap.add_argument("--stochastic", action="store_true",
-                    help="sample actions from the policy's Gaussian (seeded by --seed) instead of flying its mean")
-    ap.add_argument("--max-episode-s", type=float, default=None, help="time limit (default: the training one)")
-    return ap.parse_args(argv)
-
-
 def evaluate(args: argparse.Namespace) -> dict[str, Any]:
+    """Fly the episodes of ``args`` (parse_args); ``validate_inputs`` runs first, before anything heavy."""
+    validate_inputs(args)
+    import torch
+    from tqdm import tqdm
+
+    from trainer.envs import WindLink, make_env, make_sim_config, sim_task
+    from trainer.plots import trajectory_plot
+    from trainer.shield import ShieldedEnv
+
     torch.set_num_threads(1)
     torch.manual_seed(args.seed)
-    if args.stochastic and args.pilot != "policy":
-        raise ValueError("--stochastic samples the policy's actions; it does not apply to --pilot expert")
-    if args.episodes < 1:
-        raise ValueError(f"--episodes must be >= 1, got {args.episodes}")
-    if args.pilot == "policy" and not Path(args.checkpoint).is_file():
-        raise FileNotFoundError(f"checkpoint {args.checkpoint} not found; train one (python -m trainer.train) or "
-                                "pass --checkpoint")
-    for f, name in ((args.layout, "--layout"), (args.wind_field, "--wind-field")):
-        if f is not None and not Path(f).is_file():
-            raise FileNotFoundError(f"{name} {f}: no such file")
     if args.wind == "none":
         plan = {"none": args.episodes}
     else:
@@ -311,6 +288,7 @@ def evaluate(args: argparse.Namespace) -> dict[str, Any]:
 def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
     try:
+        validate_inputs(args)
         summary = evaluate(args)
     except (FileNotFoundError, ValueError, RuntimeError, TimeoutError) as e:
         print(f"error: {e}", file=sys.stderr)

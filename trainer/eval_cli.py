@@ -1,0 +1,151 @@
+"""Command line of ``python -m trainer.evaluate``: parsing and every input check that needs no torch.
+
+Everything here imports only the standard library, numpy and ``protocol.layout``, so a bad argument or file is
+reported in well under 2 s, before the simulator, torch or a wind server start: one line that names the flag and
+the file (``InputError``), exit status 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import zipfile
+from pathlib import Path
+
+import numpy as np
+
+OUTCOMES = ("success", "collision", "timeout", "out_of_bounds")
+DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
+
+
+class InputError(ValueError):
+    """A command-line argument or input file is wrong; the message names the flag (and the file)."""
+
+
+def parse_outcomes(text: str | None) -> tuple[str, ...]:
+    """``"timeout,collision"`` -> ("timeout", "collision"); raises ValueError naming an unknown outcome."""
+    if not text:
+        return ()
+    names = tuple(t.strip() for t in text.split(",") if t.strip())
+    bad = [n for n in names if n not in OUTCOMES]
+    if bad:
+        raise ValueError(f"--plot-outcomes: unknown outcome(s) {bad}; choose from {list(OUTCOMES)}")
+    return names
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(
+        prog="python -m trainer.evaluate", formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+        description="Evaluate a WindSAR pilot on unseen districts in the full phase-4 wind; prints one JSON line "
+                    "last (docs/DESIGN.md, command 2).")
+    ap.add_argument("--checkpoint", default="checkpoints/policy.pt", help="policy checkpoint written by trainer.train")
+    ap.add_argument("--episodes", type=int, default=200, help="episodes in all (split none:random:headwind 1:2:2)")
+    ap.add_argument("--seed", type=int, default=0, help="evaluation seed (layouts, start/target, wind draws)")
+    ap.add_argument("--layout", default=None, help="layout JSON (docs/DESIGN.md) flown in every episode")
+    ap.add_argument("--wind-field", default=None, help="npz with Ux, Uy (and dx_m) flown in every windy episode "
+                                                       "instead of asking the wind server")
+    ap.add_argument("--wind", choices=("surrogate", "none", "uniform", "analytic"), default="surrogate",
+                    help="wind source when no --wind-field is given")
+    ap.add_argument("--out", default="runs/eval", help="directory for eval.json and eval_traj_*.png")
+    ap.add_argument("--num-envs", type=int, default=25, help="vectorised envs (episodes are split over them)")
+    ap.add_argument("--plots", type=int, default=6, help="trajectory PNGs to write")
+    ap.add_argument("--plot-outcomes", default=None,
+                    help="plot only episodes with these outcomes, comma-separated (e.g. timeout,out_of_bounds): "
+                         "every trajectory is kept in memory and the first --plots matching ones are drawn")
+    ap.add_argument("--wind-endpoint", default=DEFAULT_ENDPOINT, help="zenoh endpoint of the wind server")
+    ap.add_argument("--wind-precision", choices=("fp32", "bf16", "auto"), default="fp32",
+                    help="arithmetic of the surrogate server this run starts (fp32: the same figures on every CPU)")
+    ap.add_argument("--pilot", choices=("policy", "expert"), default="policy",
+                    help="expert: fly the privileged planning pilot (trainer/expert.py) as a reference instead")
+    ap.add_argument("--shield", choices=("config", "on", "off"), default="config",
+                    help="the safety filter (trainer/shield.py): as the checkpoint's config says, or forced on/off")
+    ap.add_argument("--stochastic", action="store_true",
+                    help="sample actions from the policy's Gaussian (seeded by --seed) instead of flying its mean")
+    ap.add_argument("--max-episode-s", type=float, default=None, help="time limit in s (default: the training one)")
+    return ap
+
+
+def parse_args(argv: list[str] | None) -> argparse.Namespace:
+    return build_parser().parse_args(argv)
+
+
+def check_checkpoint(path: str) -> None:
+    """A policy checkpoint: an existing, non-empty torch zip archive whose pickle names ``train_config`` and
+    ``actor_state_dict`` (read as bytes, nothing is unpickled here)."""
+    p = Path(path)
+    hint = "train one (python -m trainer.main) or pass --checkpoint checkpoints/policy.pt"
+    if not p.is_file():
+        raise InputError(f"--checkpoint {p}: no such file; {hint}")
+    if p.stat().st_size == 0:
+        raise InputError(f"--checkpoint {p}: the file is empty (an interrupted copy?); {hint}")
+    if not zipfile.is_zipfile(p):
+        raise InputError(f"--checkpoint {p}: not a torch checkpoint (torch.save writes a zip archive); {hint}")
+    with zipfile.ZipFile(p) as z:
+        pkl = [n for n in z.namelist() if n.endswith("/data.pkl") or n == "data.pkl"]
+        blob = z.read(pkl[0]) if pkl else b""
+        if b"train_config" not in blob or b"actor_state_dict" not in blob:
+            raise InputError(f"--checkpoint {p}: a torch file, but not a policy written by trainer.train (no "
+                             f"train_config; a wind surrogate checkpoint?); {hint}")
+
+
+def check_wind_field(path: str) -> None:
+    """An npz with square, equal-shaped, finite float ``Ux`` and ``Uy`` (and a positive ``dx_m`` when present)."""
+    p = Path(path)
+    if not p.is_file():
+        raise InputError(f"--wind-field {p}: no such file; give an npz with Ux, Uy, dx_m (e.g. OpenFOAM output of "
+                         "python -m wind_server.cfd)")
+    if not zipfile.is_zipfile(p):
+        raise InputError(f"--wind-field {p}: not an .npz archive; expected an npz with Ux, Uy (float, N x N, m/s) "
+                         "and dx_m")
+    try:
+        with np.load(p, allow_pickle=False) as d:
+            keys = set(d.files)
+            missing = {"Ux", "Uy"} - keys
+            if missing:
+                raise InputError(f"--wind-field {p}: missing {sorted(missing)} (has {sorted(keys)}); expected Ux, Uy "
+                                 "(float, N x N, m/s) and dx_m")
+            ux, uy = d["Ux"], d["Uy"]
+            dx = float(d["dx_m"]) if "dx_m" in keys else None
+    except InputError:
+        raise
+    except (ValueError, OSError, zipfile.BadZipFile, EOFError) as e:
+        kind = "holds pickled objects (not loaded: unsafe)" if "pickle" in str(e) else "is not a readable .npz"
+        raise InputError(f"--wind-field {p}: {kind}; expected an npz with Ux, Uy (float, N x N, m/s) and dx_m"
+                         ) from None
+    if ux.ndim != 2 or ux.shape[0] != ux.shape[1] or uy.shape != ux.shape:
+        raise InputError(f"--wind-field {p}: Ux {ux.shape} and Uy {uy.shape} must be the same N x N grid")
+    if not (np.issubdtype(ux.dtype, np.floating) and np.issubdtype(uy.dtype, np.floating)):
+        raise InputError(f"--wind-field {p}: Ux / Uy must be floating point, got {ux.dtype} / {uy.dtype}")
+    if not (np.isfinite(ux).all() and np.isfinite(uy).all()):
+        raise InputError(f"--wind-field {p}: Ux / Uy hold NaN or infinite values")
+    if dx is not None and not (math.isfinite(dx) and dx > 0):
+        raise InputError(f"--wind-field {p}: dx_m must be a positive number of metres, got {dx}")
+
+
+def validate_inputs(args: argparse.Namespace) -> None:
+    """Every check that needs no torch and no simulator; raises InputError naming the flag (and file)."""
+    from protocol.layout import LayoutError, load_layout_file
+
+    if args.episodes < 1:
+        raise InputError(f"--episodes: must be >= 1, got {args.episodes}")
+    if args.num_envs < 1:
+        raise InputError(f"--num-envs: must be >= 1, got {args.num_envs}")
+    if args.plots < 0:
+        raise InputError(f"--plots: must be >= 0, got {args.plots}")
+    if args.max_episode_s is not None and not (math.isfinite(args.max_episode_s) and args.max_episode_s > 0):
+        raise InputError(f"--max-episode-s: must be a positive number of seconds, got {args.max_episode_s}")
+    if args.stochastic and args.pilot != "policy":
+        raise InputError("--stochastic samples the policy's actions; it does not apply to --pilot expert")
+    try:
+        parse_outcomes(args.plot_outcomes)
+    except ValueError as e:
+        raise InputError(str(e)) from None
+    if args.pilot == "policy":
+        check_checkpoint(args.checkpoint)
+    if args.layout is not None:
+        try:
+            load_layout_file(args.layout)
+        except LayoutError as e:
+            raise InputError(f"--layout {e}") from None
+    if args.wind_field is not None:
+        check_wind_field(args.wind_field)
