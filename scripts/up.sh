@@ -1,12 +1,15 @@
 #!/usr/bin/env bash
-# The main job: the wind server as its own process, then the trainer in the foreground.
-# Ctrl-C (or SIGTERM) stops the trainer (which saves a checkpoint and exits) and then the wind server.
+# The main job: the wind server as its own process, then the trainer.
+# Ctrl-C (or SIGTERM, e.g. `make down` / `docker stop`) asks the trainer to finish its iteration and save a
+# checkpoint, then stops the wind server; a clean stop exits 0 (resume: the same command again).
 # Extra arguments go to `python -m trainer.main` (e.g. --quick, --resume, --resume-from checkpoints/policy.pt).
-set -euo pipefail
+set -uo pipefail
 cd "$(dirname "$0")/.."
-PY=.venv/bin/python
+PY=${WINDSAR_PYTHON:-.venv/bin/python}
 ENDPOINT=${ZENOH_ENDPOINT:-tcp/127.0.0.1:7447}
 MODEL=${WIND_MODEL:-surrogate}
+HEALTH_TIMEOUT_S=${WINDSAR_HEALTH_TIMEOUT_S:-120}
+LOG=logs/wind_server.log
 mkdir -p .run logs
 if [ -f .run/wind_server.pid ] && kill -0 "$(cat .run/wind_server.pid)" 2>/dev/null; then
   echo "up: a wind server is already running (pid $(cat .run/wind_server.pid)); run 'make down' first" >&2
@@ -16,21 +19,64 @@ if [ "$MODEL" = surrogate ] && [ ! -f checkpoints/wind_surrogate.pt ]; then
   echo "up: checkpoints/wind_surrogate.pt is missing; using the analytic wind model instead" >&2
   MODEL=analytic
 fi
-stop() {
+TRAINER=""
+STOPPING=0
+stop_server() {
   if [ -f .run/wind_server.pid ]; then
     pid=$(cat .run/wind_server.pid)
     kill -TERM "$pid" 2>/dev/null || true
     for _ in $(seq 50); do kill -0 "$pid" 2>/dev/null || break; sleep 0.1; done
     kill -KILL "$pid" 2>/dev/null || true
-    rm -f .run/wind_server.pid
+    rm -f .run/wind_server.pid .run/trainer.pid
     echo "up: wind server stopped"
   fi
 }
-trap stop EXIT
-trap 'exit 130' INT TERM
-echo "up: starting the wind server (model=$MODEL, listening on $ENDPOINT); log: logs/wind_server.log"
-$PY -m wind_server serve --model "$MODEL" --zenoh-mode peer --zenoh-listen "$ENDPOINT" > logs/wind_server.log 2>&1 &
-echo $! > .run/wind_server.pid
-$PY -m wind_server health --zenoh-connect "$ENDPOINT" --timeout 120
-echo "up: wind server healthy; starting the trainer (progress below; TensorBoard: .venv/bin/tensorboard --logdir runs)"
-$PY -m trainer.main --wind-model "$MODEL" --wind-endpoint "$ENDPOINT" --no-start-server "$@"
+on_signal() {
+  STOPPING=1
+  if [ -n "$TRAINER" ] && kill -0 "$TRAINER" 2>/dev/null; then
+    kill -TERM "$TRAINER" 2>/dev/null || true   # the trainer latches it: finishes the iteration, saves, exits
+  else
+    exit 0
+  fi
+}
+trap stop_server EXIT
+trap on_signal INT TERM
+
+echo "up: starting the wind server (model=$MODEL, listening on $ENDPOINT); log: $LOG"
+$PY -m wind_server serve --model "$MODEL" --zenoh-mode peer --zenoh-listen "$ENDPOINT" > "$LOG" 2>&1 &
+SERVER=$!
+echo $SERVER > .run/wind_server.pid
+# wait for the server's ready line; a server that dies (a busy port, a bad checkpoint) is reported at once
+t0=$SECONDS
+until grep -q '"event": "ready"' "$LOG" 2>/dev/null; do
+  if ! kill -0 "$SERVER" 2>/dev/null; then
+    rm -f .run/wind_server.pid
+    echo "up: the wind server exited during start-up; the last lines of $LOG:" >&2
+    tail -n 5 "$LOG" | sed 's/^/  /' >&2
+    if grep -qi "address already in use" "$LOG"; then
+      echo "up: ${ENDPOINT} is taken by another process; free it or choose another: make up ZENOH_ENDPOINT=tcp/127.0.0.1:7500" >&2
+    fi
+    exit 1
+  fi
+  if [ $((SECONDS - t0)) -ge "$HEALTH_TIMEOUT_S" ]; then
+    echo "up: the wind server did not report ready within ${HEALTH_TIMEOUT_S} s; see $LOG" >&2
+    exit 1
+  fi
+  [ "$STOPPING" = 1 ] && exit 0
+  sleep 0.2
+done
+$PY -m wind_server health --zenoh-connect "$ENDPOINT" --timeout 30 || { echo "up: the wind server is not healthy; see $LOG" >&2; exit 1; }
+echo "up: wind server ready in $((SECONDS - t0)) s; starting the trainer"
+$PY -m trainer.main --wind-model "$MODEL" --wind-endpoint "$ENDPOINT" --no-start-server "$@" &
+TRAINER=$!
+echo $TRAINER > .run/trainer.pid
+while :; do      # a trapped signal interrupts `wait`; wait again until the trainer has really exited
+  wait "$TRAINER"
+  rc=$?
+  kill -0 "$TRAINER" 2>/dev/null || break
+done
+if [ "$STOPPING" = 1 ] && { [ "$rc" = 0 ] || [ "$rc" = 130 ] || [ "$rc" = 143 ]; }; then
+  echo "up: stopped cleanly (checkpoint saved); continue with the same command"
+  exit 0
+fi
+exit "$rc"

@@ -35,28 +35,34 @@ LATEST = "latest.pt"
 
 
 class StopRequested:
-    """SIGINT latch: the first Ctrl-C asks the loop to stop after the current iteration, the second raises."""
+    """SIGINT / SIGTERM latch: the first Ctrl-C (or a SIGTERM, e.g. ``docker stop`` or ``scripts/up.sh`` passing on
+    a Ctrl-C) asks the loop to stop after the current iteration and save a checkpoint; a second one raises."""
+
+    SIGNALS = (signal.SIGINT, signal.SIGTERM)
 
     def __init__(self) -> None:
         self.flag = False
-        self._old: Any = None
+        self._old: dict[int, Any] = {}
 
     def __enter__(self) -> "StopRequested":
         def handler(signum: int, frame: Any) -> None:
             if self.flag:
                 raise KeyboardInterrupt
             self.flag = True
-            tqdm.write("Ctrl-C: finishing this iteration, saving a checkpoint, then stopping "
+            name = "Ctrl-C" if signum == signal.SIGINT else signal.Signals(signum).name
+            tqdm.write(f"{name}: finishing this iteration, saving a checkpoint, then stopping "
                        "(Ctrl-C again to stop at once).")
-        try:
-            self._old = signal.signal(signal.SIGINT, handler)
-        except ValueError:  # not in the main thread (e.g. under some test runners): no latch
-            self._old = None
+        for sig in self.SIGNALS:
+            try:
+                self._old[sig] = signal.signal(sig, handler)
+            except ValueError:  # not in the main thread (e.g. under some test runners): no latch
+                pass
         return self
 
     def __exit__(self, *exc: object) -> None:
-        if self._old is not None:
-            signal.signal(signal.SIGINT, self._old)
+        for sig, old in self._old.items():
+            signal.signal(sig, old)
+        self._old.clear()
 
 
 class CurriculumRunner(OnPolicyRunner):
