@@ -74,7 +74,8 @@ class CurriculumRunner(OnPolicyRunner):
         self.train_config = cfg
         self.run_dir = Path(run_dir)
         self.run_dir.mkdir(parents=True, exist_ok=True)
-        super().__init__(env, cfg.to_rsl(), log_dir=str(self.run_dir), device=device)
+        with open(self.run_dir / "train_log.txt", "a", encoding="utf-8") as f, contextlib.redirect_stdout(f):
+            super().__init__(env, cfg.to_rsl(), log_dir=str(self.run_dir), device=device)   # prints the networks
         self.curriculum = Curriculum(cfg.curriculum)
         self.apply_task = apply_task
         self.wind_wait_s = wind_wait_s or (lambda: 0.0)
@@ -149,7 +150,8 @@ class CurriculumRunner(OnPolicyRunner):
         cfg = self.train_config
         stop = stop or StopRequested()
         if not self._writer_ready:
-            self.logger.init_logging_writer()
+            with open(self.run_dir / "train_log.txt", "a", encoding="utf-8") as f, contextlib.redirect_stdout(f):
+                self.logger.init_logging_writer()    # rsl-rl's "Storing git diff ..." goes to the log
             self._writer_ready = True
         writer = self.logger.writer
         obs = self.env.get_observations().to(self.device)
@@ -204,10 +206,11 @@ class CurriculumRunner(OnPolicyRunner):
                         f.write(f"CURRICULUM ADVANCE {h}\n")
                 done += 1
                 bar.update(1)
-                bar.set_postfix(ph=phase, succ=f"{_nan0(m['success_rate']):.2f}",
-                                win=f"{_nan0(m['window_success_rate']):.2f}",
-                                rew=f"{_nan0(m['mean_reward']):.1f}", wait=f"{wait_s:.2f}s",
-                                sps=f"{m['samples_per_s']:.0f}")
+                bar.set_postfix_str(
+                    f"{'dagger' if it < cfg.imitation.iterations else 'ppo'} phase={phase} "
+                    f"reward={_nan0(m['mean_reward']):.1f} success={_nan0(m['success_rate']):.2f} "
+                    f"window={_nan0(m['window_success_rate']):.2f} wind_wait={wait_s:.2f}s "
+                    f"samples/s={m['samples_per_s']:.0f}")
                 if (it + 1) % cfg.save_every == 0:
                     self.save(str(self.run_dir / LATEST))
                 if stop.flag or (should_stop is not None and should_stop()):

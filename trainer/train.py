@@ -158,6 +158,38 @@ def export_policy(run_dir: Path, dest: str = POLICY_PATH) -> Path:
     return dst
 
 
+def header(cfg: TrainConfig, run_dir: Path, resume_path: Path | None, args: argparse.Namespace) -> str:
+    """What this run does, where it writes, how to resume, and what the progress bar's fields mean."""
+    c = cfg.curriculum
+    start = 0
+    if resume_path is not None:
+        start = int(json.loads(Path(resume_path).with_suffix(".json").read_text())["iteration"])
+    n_dagger = max(0, cfg.imitation.iterations - start)
+    total = cfg.max_iterations - start if args.iterations is None else min(args.iterations, cfg.max_iterations - start)
+    samples = cfg.num_envs * cfg.num_steps_per_env
+    rule = (f"fixed schedule: phases 1-3 last {', '.join(map(str, c.fixed_phase_iterations))} iterations"
+            if c.fixed_phase_iterations else
+            f"advance at success {c.advance_success[0]:.2f} / {c.advance_success[1]:.2f} / "
+            f"{c.advance_success[2]:.2f} over the last {c.window_episodes} episodes")
+    lines = [
+        f"WindSAR training: {total} iterations x {samples} samples ({cfg.num_envs} envs x {cfg.num_steps_per_env} "
+        f"steps) = {total * samples / 1e6:.2f} M samples, from iteration {start}"
+        + (f" ({resume_path})" if resume_path else ""),
+        f"  stages: {min(n_dagger, total)} DAgger iterations from the planning pilot, then PPO (rsl-rl) on the paper's "
+        "reward" if n_dagger else "  stage: PPO (rsl-rl) on the paper's reward",
+        f"  curriculum: phase 1 still air, 2 random wind, 3 headwinds with retries, 4 all together ({rule}); "
+        f"wind model {cfg.wind.model} ({cfg.wind.transfer} transfer) from phase 2",
+        f"  checkpoints: {run_dir / 'latest.pt'} every {cfg.save_every} iterations and on Ctrl-C; metrics "
+        f"{run_dir / 'metrics.jsonl'}; networks and rsl-rl logs {run_dir / 'train_log.txt'}",
+        "  TensorBoard: .venv/bin/tensorboard --logdir runs;  resume: python -m trainer.main --resume --run-dir "
+        f"{run_dir}",
+        "  bar: dagger|ppo = the stage, phase = curriculum phase, reward = mean episode reward (last 100), success "
+        "= this iteration's episodes, window = success over the curriculum window, wind_wait = time spent waiting "
+        "for wind this iteration, samples/s = env steps per second (collect + update)",
+    ]
+    return "\n".join(lines)
+
+
 def _needs_wind(phase: int) -> bool:
     return phase >= 2
 
@@ -168,6 +200,7 @@ def run(args: argparse.Namespace) -> int:
     torch.manual_seed(cfg.seed)
     run_dir.mkdir(parents=True, exist_ok=True)
     save_json_atomic(run_dir / "train_config.json", cfg.to_json_dict())
+    print(header(cfg, run_dir, resume_path, args), flush=True)
     t_start = time.monotonic()
     deadline = None if args.max_minutes is None else t_start + 60.0 * args.max_minutes
     remaining = args.iterations

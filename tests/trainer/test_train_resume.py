@@ -70,7 +70,7 @@ def test_evaluate_bad_input_exits_nonzero(tmp_path: Path) -> None:
                           "--episodes", "1", "--seed", "0", "--wind", "none", "--out", str(tmp_path)],
                          cwd=REPO, capture_output=True, text=True, timeout=60)
     assert res.returncode != 0
-    assert "not found" in res.stderr.strip().splitlines()[-1]
+    assert "--checkpoint" in res.stderr and "no such file" in res.stderr.strip().splitlines()[-1]
 
 
 def test_plots_learning_curve(trained: Path, tmp_path: Path) -> None:
@@ -124,3 +124,14 @@ def test_street_grid_trains(tmp_path: Path) -> None:
     meta = json.loads((run / "latest.json").read_text())
     assert meta["train_config"]["sim_overrides"]["layout_file"] == str(layout)
     assert meta["iteration"] == 1
+
+
+def test_quick_setting_first_iterations_print_a_header_not_the_networks(tmp_path: Path, capsys) -> None:
+    """The quick setting as `make up-quick` runs it (its own env count and steps), for its first iterations."""
+    run = tmp_path / "quick"
+    assert train_main(["--quick", "--run-dir", str(run), "--iterations", "2", "--no-progress"]) == 0
+    out = capsys.readouterr().out
+    assert out.startswith("WindSAR training: 2 iterations x 1024 samples (32 envs x 32 steps)")
+    assert "DAgger iterations from the planning pilot" in out and "resume: python -m trainer.main" in out
+    assert "Sequential(" not in out and "Storing git diff" not in out        # networks go to train_log.txt
+    assert "Sequential(" in (run / "train_log.txt").read_text()
