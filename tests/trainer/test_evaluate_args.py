@@ -106,7 +106,7 @@ def test_checkpoint_that_runs_code_is_refused(tmp_path: Path) -> None:
 
     ck = tmp_path / "evil.pt"
     with zipfile.ZipFile(ck, "w") as z:   # the torch archive layout, with names the fast check looks for
-        z.writestr("evil/data.pkl", pickle.dumps({"train_config": {}, "actor_state_dict": Evil()}))
+        z.writestr("evil/data.pkl", pickle.dumps({"train_config": {}, "actor_state_dict": Evil()}, protocol=2))
         z.writestr("evil/version", "3\n")
     from trainer.evaluate import load_actor
 
