@@ -3,8 +3,8 @@ the surrogate's own prediction of the same case, side by side (the paper's Sec. 
 
     python -m benchmarks.validation [--quick] [--episodes 10] [--manhattan-episodes 25] [--out results/validation.json]
 
-Cases: every layout of the test split (``data/wind_split.json``: never trained on by the surrogate; the policy
-never saw them either) in its own OpenFOAM case, at its own direction, at ``--speeds`` (default 3, 10.5, 18 m/s:
+Cases: every layout of the test split (``data/wind_split.json``: never trained on by the surrogate; 3 of them,
+seeds 1012, 1014, 1017, lie in the policy's training pool of seeds 0-1023) in its own OpenFOAM case, at its own direction, at ``--speeds`` (default 3, 10.5, 18 m/s:
 the truth is the stored time-mean scaled by U/U_in, Reynolds-independent to 0.14 %, data README), and the four
 Manhattan cases (``data/manhattan``: the paper's NW / SE winds at 5 and 10 m/s, from the project's own
 generator). Each (pilot, field) pair flies the same cases with the same sim seed, hence the same start/target
