@@ -221,6 +221,11 @@ def evaluate(args: argparse.Namespace) -> dict[str, Any]:
         if args.wind in ("surrogate", "analytic") and args.wind_field is None:
             link = WindLink(args.wind, args.wind_endpoint, start_server=True,
                             log_path="runs/eval_wind_server.log", precision=args.wind_precision).open()
+            if not link.started_server:
+                tqdm.write(f"evaluate: using the {args.wind} wind server already answering at {args.wind_endpoint} "
+                           "(not started by this run: its precision and checkpoint are its own, and it may stop "
+                           "mid-run); pass --wind-endpoint tcp/127.0.0.1:PORT for a server of this run's own",
+                           file=sys.stderr)
         cfg = None
         for m_idx, (mode, n_ep) in enumerate(plan.items()):
             task = PhaseTask(mode, False, False, (1.3, 20.0))

@@ -123,7 +123,8 @@ def learning_curve(logdir: str | Path, out: str | Path, smooth: int = 10) -> Pat
         ax.plot(x, y, color="#999999", lw=0.7)
         ax.plot(x, _smooth(y, smooth), color="k", lw=1.5, label="mean episode reward")
     ax.set_ylabel("reward")
-    ax.legend(loc="lower right")
+    if ax.get_legend_handles_labels()[0]:
+        ax.legend(loc="lower right")
     ax = axes[1]
     _shade_phases(ax, s)
     for tag, col in (("Metrics/success_rate", "tab:green"), ("Metrics/collision_rate", "tab:red"),
@@ -133,7 +134,8 @@ def learning_curve(logdir: str | Path, out: str | Path, smooth: int = 10) -> Pat
             ax.plot(x, _smooth(y, smooth), color=col, label=tag.split("/")[1].replace("_rate", ""))
     ax.set_ylim(-0.02, 1.02)
     ax.set_ylabel(f"rate (per iteration, {smooth}-it mean)")
-    ax.legend(loc="center right", fontsize=8)
+    if ax.get_legend_handles_labels()[0]:
+        ax.legend(loc="center right", fontsize=8)
     ax = axes[2]
     _shade_phases(ax, s)
     if "Wind/wait_s" in s:

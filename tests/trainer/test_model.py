@@ -115,7 +115,7 @@ def test_onnx_matches_eager(tmp_path) -> None:
     ort = pytest.importorskip("onnxruntime", reason="onnxruntime not installed; checking with the torch wrapper")
     del onnx
     m = _actor(1)
-    wrapper = m.as_onnx()
+    wrapper = m.as_onnx().eval()
     path = tmp_path / "policy.onnx"
     torch.onnx.export(wrapper, wrapper.get_dummy_inputs(), str(path), export_params=True, opset_version=18,
                       input_names=wrapper.input_names, output_names=wrapper.output_names)
