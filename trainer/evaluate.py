@@ -135,7 +135,7 @@ def run_mode(actor: PaperLSTMPolicy, env: Any, n_episodes: int, plot_budget: int
             len(trajs) + len(live) < plot_budget and done_count[i] < quota[i])
         if wanted:
             active = bool(core.grid.active[i])
-            live[i] = {"env": i, "path": [core.pos[i].copy()], "target": core.target[i].copy(),
+            live[i] = {"env": i, "inlet": wind_of[i], "path": [core.pos[i].copy()], "target": core.target[i].copy(),
                        "buildings": core.rects[i][core.valid[i]].copy(), "size": float(core.size_m[i]),
                        "ux": core.grid.ux[i].copy() if active else None,
                        "uy": core.grid.uy[i].copy() if active else None}
@@ -275,8 +275,9 @@ def evaluate(args: argparse.Namespace) -> dict[str, Any]:
         path = np.asarray(t["path"])
         trajectory_plot(out / f"eval_traj_{k:02d}.png", t["buildings"], t["size"], [path], [t["outcome"]],
                         [t["target"]], t["ux"], t["uy"],
-                        title=f"{Path(args.checkpoint).name if args.pilot == 'policy' else 'expert'}: episode {k}, wind {t['wind_mode']} ({args.wind}), "
-                              f"{t['outcome']}, {len(path) * 0.2:.0f} s")
+                        title=f"{Path(args.checkpoint).name if args.pilot == 'policy' else 'expert'}: episode {k}, "
+                              f"wind {t['wind_mode']} ({args.wind}) {t['inlet'][0]:.1f} m/s towards "
+                              f"{t['inlet'][1]:.0f} deg, {t['outcome']}, {len(path) * 0.2:.0f} s")
     by_mode = {m: summarize([r for r in records if r["wind_mode"] == m]) for m in plan}
     from sim_server.config import DroneConfig
     top = DroneConfig().top_airspeed_ms   # a headwind above it cannot be flown against in the open

@@ -168,6 +168,10 @@ def learning_curve(logdir: str | Path, out: str | Path, smooth: int = 10) -> Pat
     return out
 
 
+SPEED_SCALE_MS = 25.0
+"""Top of the wind-speed colour scale of every trajectory plot (a 20 m/s inlet makes ~36 m/s jets: clipped)."""
+
+
 def trajectory_plot(out: str | Path, buildings_m: np.ndarray, district_size_m: float,
                     paths_m: list[np.ndarray], outcomes: list[str], targets_m: list[np.ndarray],
                     ux: np.ndarray | None = None, uy: np.ndarray | None = None, title: str = "") -> Path:
@@ -176,8 +180,10 @@ def trajectory_plot(out: str | Path, buildings_m: np.ndarray, district_size_m: f
     L = district_size_m
     if ux is not None and uy is not None:
         speed = np.hypot(ux, uy)
-        im = ax.imshow(speed, origin="lower", extent=(0, L, 0, L), cmap="viridis", interpolation="nearest")
-        fig.colorbar(im, ax=ax, fraction=0.046, pad=0.03, label="|U| (m/s)")
+        im = ax.imshow(speed, origin="lower", extent=(0, L, 0, L), cmap="viridis", interpolation="nearest",
+                       vmin=0.0, vmax=SPEED_SCALE_MS)   # one scale for every plot, so that they compare
+        fig.colorbar(im, ax=ax, fraction=0.046, pad=0.03, label=f"|U| (m/s, scale 0-{SPEED_SCALE_MS:.0f})",
+                     extend="max")
         n = ux.shape[0]
         step = max(1, n // 24)
         cc = (np.arange(n) + 0.5) * (L / n)
