@@ -245,7 +245,9 @@ def quick_config(run_dir: str = "runs/quick") -> TrainConfig:
     Measured (`make up-quick`, v0.3 with the safety filter on): 109 s wall; the student's phase-1 success over
     its last 30 episodes reaches 0.6-0.7 by iteration ~45, the curriculum moves to phase 2 (analytic wind) and
     success falls there as the wind starts (time-outs, no collisions); without the filter (v0.2) the mean reward
-    climbed from about -9 (crashing at once) to 20-50. Crossing the district in wind needs the full run."""
+    climbed from about -9 (crashing at once) to 20-50. Crossing the district in wind needs the full run.
+    Session 7: 108 s of training, then ``trainer.train.before_after`` flies the untrained and the trained policy
+    on the same 16 still-air episodes: success 0.00 -> 0.31 (123 s in all)."""
     return TrainConfig(
         num_envs=32, num_steps_per_env=32, max_iterations=120, save_every=10, run_dir=run_dir,
         model=ModelConfig(hidden_dims=(128, 128), conv_channels=16, rnn_hidden_dim=128),

@@ -158,6 +158,32 @@ def export_policy(run_dir: Path, dest: str = POLICY_PATH) -> Path:
     return dst
 
 
+INITIAL = "initial.pt"
+QUICK_CHECK_EPISODES = 16
+
+
+def before_after(run_dir: Path, episodes: int = QUICK_CHECK_EPISODES, seed: int = 123) -> str:
+    """Fly the untrained policy (``initial.pt``) and the trained one on the SAME still-air episodes (unseen
+    layouts, same start/target pairs): the quick run's honest learning figure. The curriculum window cannot show
+    it in 120 iterations: its first episodes to finish are the short successes, the timeouts end later."""
+    from trainer.eval_cli import parse_args as eval_args
+    from trainer.evaluate import evaluate
+
+    res = {}
+    for name in (INITIAL, LATEST):
+        a = eval_args(["--checkpoint", str(run_dir / name), "--episodes", str(episodes), "--seed", str(seed),
+                       "--wind", "none", "--num-envs", str(episodes), "--plots", "0",
+                       "--out", str(run_dir / f"check_{Path(name).stem}")])
+        res[name] = evaluate(a)
+    b, f = res[INITIAL], res[LATEST]
+    d = {"before_after_episodes": episodes, "success_before": b["success_rate"], "success_after": f["success_rate"],
+         "collision_before": b["collision_rate"], "collision_after": f["collision_rate"]}
+    save_json_atomic(run_dir / "before_after.json", d)
+    return (f"quick check, the same {episodes} still-air episodes on unseen layouts: success "
+            f"{b['success_rate']:.2f} -> {f['success_rate']:.2f}, collisions {b['collision_rate']:.2f} -> "
+            f"{f['collision_rate']:.2f} (untrained -> trained; {run_dir / 'before_after.json'})")
+
+
 def header(cfg: TrainConfig, run_dir: Path, resume_path: Path | None, args: argparse.Namespace) -> str:
     """What this run does, where it writes, how to resume, and what the progress bar's fields mean."""
     c = cfg.curriculum
@@ -248,6 +274,8 @@ def run(args: argparse.Namespace) -> int:
                         extra_json={"sim_config": json.loads(sim_cfg.to_json())})
                     if ckpt is not None:
                         runner.load(str(ckpt))
+                    elif args.quick and not (run_dir / INITIAL).exists():
+                        runner.save(str(run_dir / INITIAL))    # the untrained policy, for the before/after check
                     start_phase = runner.curriculum.phase
 
                     def should_stop() -> bool:
@@ -288,6 +316,8 @@ def run(args: argparse.Namespace) -> int:
                           "phase": meta["curriculum"]["phase"], "wall_s": round(time.monotonic() - t_start, 1),
                           **{k: meta["metrics"].get(k) for k in ("success_rate", "window_success_rate",
                                                                   "collision_rate", "mean_reward")}}))
+        if args.quick and args.iterations is None and (run_dir / INITIAL).exists() and code == 0:
+            print(before_after(run_dir))      # the full quick budget ran: how much did it learn?
         if args.export:
             print(f"exported {export_policy(run_dir)}")
     return code
