@@ -18,12 +18,14 @@ the replica raises ``WindUnavailableError`` and the transfer layer falls back to
 from __future__ import annotations
 
 import itertools
+import math
 import threading
 import time
 import uuid
 from dataclasses import dataclass
 from typing import Sequence
 
+import numpy as np
 import zenoh
 
 from protocol import keys
@@ -55,6 +57,32 @@ class SlotLostError(WindServerError):
 
 class WindUnavailableError(WindError):
     """No replica answered within the timeout after the allowed attempts (or none is alive)."""
+
+
+class InvalidReplyError(WindError):
+    """A replica's field failed the client's checks (grid size, finite values, speed bound); never used."""
+
+
+MAX_SPEED_OVER_INLET = 4.0
+"""A field's largest |U| may not exceed this x the inlet speed (+ 1 m/s); OpenFOAM's jets reach ~1.9 x."""
+
+
+def check_field_reply(reply: WindFieldReply, request: SolveRequest | PrefetchRequest) -> str | None:
+    """Why ``reply`` cannot be the answer to ``request``, or None when it passes: the grid the request asked for,
+    finite velocities, and (for a blocking solve, whose inlet is the request's) |U| <= 4 x inlet + 1 m/s."""
+    n = request.n
+    if reply.n != n or reply.ux.shape != (n, n) or reply.uy.shape != (n, n):
+        return f"a {reply.ux.shape} grid (n={reply.n}) for a request of {n} x {n}"
+    if not (math.isfinite(reply.dx_m) and reply.dx_m > 0):
+        return f"cell size dx_m={reply.dx_m}"
+    if not (np.isfinite(reply.ux).all() and np.isfinite(reply.uy).all()):
+        return "NaN or infinite velocities"
+    if isinstance(request, SolveRequest):
+        top = float(np.sqrt(np.max(reply.ux.astype(np.float64) ** 2 + reply.uy.astype(np.float64) ** 2)))
+        bound = MAX_SPEED_OVER_INLET * request.wind.speed_ms + 1.0
+        if top > bound:
+            return f"|U| up to {top:.3g} m/s for a {request.wind.speed_ms} m/s inlet (bound {bound:.3g})"
+    return None
 
 
 @dataclass(frozen=True)
@@ -102,7 +130,13 @@ class PendingReply:
             if isinstance(msg, ErrorReply):
                 err = SlotLostError if msg.code == ErrorCode.NO_SLOT else WindServerError
                 raise err(msg, self.replica_id)
-            if isinstance(msg, (WindFieldReply, PrefetchAck)):
+            if isinstance(msg, WindFieldReply):
+                why = check_field_reply(msg, self.request)
+                if why is not None:
+                    raise InvalidReplyError(f"replica {self.replica_id!r} answered {type(self.request).__name__} "
+                                            f"{self.request.request_id!r} with {why}; the field was not used")
+                return msg
+            if isinstance(msg, PrefetchAck):
                 return msg
             raise WindError(f"replica {self.replica_id!r} answered {type(msg).__name__} to a solve request")
         return None
@@ -110,7 +144,15 @@ class PendingReply:
     def result(self) -> WindFieldReply | PrefetchAck:
         """Wait for the reply; retries unpinned requests on other replicas; raises WindError subclasses."""
         while True:
-            msg = self._one()
+            try:
+                msg = self._one()
+            except InvalidReplyError:
+                # a replica that answers wrongly (an impostor on the key, a broken model) is not trusted again
+                # within this request: another replica is asked when the request is not pinned to this one
+                if self.pinned or len(self.tried) >= self.client.cfg.max_attempts:
+                    raise
+                self._send(None)     # WindUnavailableError when no other replica is alive
+                continue
             if msg is not None:
                 return msg
             # Not dropped from the live set: a slow replica is still alive, and a dead one leaves through its

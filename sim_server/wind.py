@@ -224,6 +224,12 @@ class WindGrid:
             self.active[env_id] = False
         else:
             ux, uy = field.ux, field.uy
+            if ux.ndim != 2 or ux.shape[0] != ux.shape[1] or uy.shape != ux.shape or ux.shape[0] < 2:
+                raise ValueError(f"env {env_id}: wind field of shape {ux.shape} / {uy.shape}; need the same N x N "
+                                 "grid (N >= 2) for Ux and Uy")
+            if not (np.isfinite(ux).all() and np.isfinite(uy).all()):
+                raise ValueError(f"env {env_id}: the wind field ({field.model or 'unnamed'}) holds NaN or infinite "
+                                 "velocities; check the field file or the wind model")
             if ux.shape != (self.g, self.g):
                 ux, uy = _resample(ux, self.g), _resample(uy, self.g)
             self.ux[env_id] = ux

@@ -76,3 +76,21 @@ def test_field_file_source(tmp_path, hand_layout_file):
     src = FieldFileWind(str(path))
     src.bind(1, lambda i: (None, WindCondition(0.0, 0.0)))
     assert src.next_episodes([0])[0][2] is None                     # wind_mode none still means still air
+
+
+def test_wind_grid_refuses_non_finite_and_bad_fields() -> None:
+    import pytest
+
+    from protocol.schemas import WindField
+    from sim_server.wind import WindGrid
+
+    g = WindGrid(2, 8)
+    ok = np.ones((8, 8), np.float32)
+    g.set_field(0, WindField(ok, ok, 914.4 / 8), 914.4)
+    assert g.active[0]
+    bad = ok.copy()
+    bad[2, 2] = np.nan
+    with pytest.raises(ValueError, match="env 1: the wind field .* NaN"):
+        g.set_field(1, WindField(bad, ok, 914.4 / 8), 914.4)
+    with pytest.raises(ValueError, match="same N x N"):
+        g.set_field(1, WindField(np.ones((1, 1), np.float32), np.ones((1, 1), np.float32), 914.4), 914.4)
