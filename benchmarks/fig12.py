@@ -32,7 +32,7 @@ from typing import Any
 
 import numpy as np
 
-from benchmarks.flight import FlightCase, bootstrap_gap, fly_cases, json_safe, rates
+from benchmarks.flight import FlightCase, cfd_field, fly_cases, json_safe, paired_gap, rates
 
 ROOT = Path(__file__).resolve().parents[1]
 WIND_MODELS = ("analytic", "surrogate")
@@ -129,17 +129,12 @@ def curves(cfg: Fig12Config) -> dict[str, list[dict[str, Any]]]:
 def fly_in_cfd(cfg: Fig12Config) -> dict[str, Any]:
     """Every pilot (phase-1 start, analytic-trained, surrogate-trained) over the same OpenFOAM cases."""
     from benchmarks.validation import ValidationConfig, manhattan_cases, test_cases
-    from protocol.layout import WindCondition
-    from protocol.schemas import WindField
-
     vcfg = ValidationConfig(quick=cfg.quick, speeds_ms=(10.5,) if cfg.quick else ValidationConfig.speeds_ms)
     items = [(FlightCase(f"{c.name}@{s:g}", c.name, lay, c.wind.angle_deg, s), c)
              for c, lay in test_cases(vcfg) for s in vcfg.speeds_ms]
     items += [(FlightCase(f"manhattan_{c.name}", "manhattan", lay, c.wind.angle_deg, c.wind.speed_ms), c)
               for c, lay in manhattan_cases(vcfg)]
-    fields = [WindField((c.ux * fc.speed_ms).astype(np.float32), (c.uy * fc.speed_ms).astype(np.float32),
-                        c.layout.district_size_m / c.ux.shape[0], wind=WindCondition(fc.angle_deg, fc.speed_ms),
-                        model="openfoam") for fc, c in items]
+    fields = [cfd_field(fc, c) for fc, c in items]
     cases = [fc for fc, _ in items]
     pilots = pilot_paths(cfg)
     res = {}
@@ -161,16 +156,8 @@ def fly_in_cfd(cfg: Fig12Config) -> dict[str, Any]:
                      "by_speed": {f"{s:g}": rates([x for x in test if x["case_speed_ms"] == s])["success_rate"]
                                   for s in vcfg.speeds_ms}}
 
-    def per_group(r: Any) -> dict[str, list[float]]:
-        g: dict[str, list[float]] = {}
-        for x in r.records:
-            if x["group"] != "manhattan":
-                g.setdefault(x["group"], []).append(float(x["outcome"] == "success"))
-        return g
-
-    a, b = per_group(res["surrogate_trained"]), per_group(res["analytic_trained"])
-    point, lo, hi = bootstrap_gap(a, b, 2000, cfg.seed) if len(a) > 1 else (
-        float(np.mean(sum(a.values(), [])) - np.mean(sum(b.values(), []))), float("nan"), float("nan"))
+    point, lo, hi = paired_gap(res["surrogate_trained"].records, res["analytic_trained"].records, "success",
+                               2000, cfg.seed, skip_groups=("manhattan",))
     out["surrogate_minus_analytic_success_cfd"] = point
     out["surrogate_minus_analytic_success_cfd_ci95"] = [lo, hi]
     out["episodes_per_pilot"] = len(ref.records)

@@ -128,6 +128,38 @@ def rates(records: list[dict[str, Any]]) -> dict[str, float]:
             for o in ("success", "collision", "timeout", "out_of_bounds")}
 
 
+def cfd_field(case: FlightCase, cfd_case: Any) -> WindField:
+    """The OpenFOAM truth of ``cfd_case`` (a ``wind_server.data.cases.Case``, fields U / U_in) at the flown inlet
+    speed, m/s (U / U_in is Reynolds-independent to 0.14 % on these cases)."""
+    from protocol.layout import WindCondition
+
+    s = case.speed_ms
+    return WindField((cfd_case.ux * s).astype(np.float32), (cfd_case.uy * s).astype(np.float32),
+                     cfd_case.layout.district_size_m / cfd_case.ux.shape[0],
+                     wind=WindCondition(case.angle_deg, s), model="openfoam")
+
+
+def outcome_by_group(records: list[dict[str, Any]], outcome: str,
+                     skip_groups: tuple[str, ...] = ()) -> dict[str, list[float]]:
+    """{group: [1.0 if the episode ended in ``outcome`` else 0.0, ...]} in episode order."""
+    g: dict[str, list[float]] = {}
+    for r in records:
+        if r["group"] not in skip_groups:
+            g.setdefault(r["group"], []).append(float(r["outcome"] == outcome))
+    return g
+
+
+def paired_gap(a_records: list[dict[str, Any]], b_records: list[dict[str, Any]], outcome: str, n_boot: int,
+               seed: int, skip_groups: tuple[str, ...] = ()) -> tuple[float, float, float]:
+    """Rate of ``outcome`` in ``a`` minus in ``b`` (paired episodes) and its 95 % interval over groups; the
+    interval is (nan, nan) with a single group or ``n_boot`` 0."""
+    a = outcome_by_group(a_records, outcome, skip_groups)
+    b = outcome_by_group(b_records, outcome, skip_groups)
+    if len(a) > 1 and n_boot > 0:
+        return bootstrap_gap(a, b, n_boot, seed)
+    return float(np.mean(sum(a.values(), [])) - np.mean(sum(b.values(), []))), float("nan"), float("nan")
+
+
 def bootstrap_gap(a: dict[str, list[float]], b: dict[str, list[float]], n_boot: int = 2000,
                   seed: int = 0) -> tuple[float, float, float]:
     """Mean of (a - b) over episodes and its 95 % bootstrap interval, resampling GROUPS (layouts) with

@@ -50,15 +50,11 @@ class Table1Config:
 
 
 def _accuracy(pred: list[tuple[np.ndarray, np.ndarray]], truth: list[Any], strong: float) -> dict[str, float]:
-    rel, inter, union = [], 0, 0
-    for (ux, uy), c in zip(pred, truth):
-        air = c.solid == 0
-        e = np.hypot(ux - c.ux, uy - c.uy)[air]
-        rel.append(float(np.linalg.norm(e) / np.linalg.norm(np.hypot(c.ux, c.uy)[air])))
-        ps, ts = np.hypot(ux, uy)[air] >= strong, np.hypot(c.ux, c.uy)[air] >= strong
-        inter += int((ps & ts).sum())
-        union += int((ps | ts).sum())
-    return {"rel_l2_mean": float(np.mean(rel)), "strong_iou": inter / max(union, 1)}
+    """Relative L2 (mean over cases) and pooled strong-wind IoU: ``benchmarks.wind_accuracy.metrics``."""
+    from benchmarks.wind_accuracy import AccuracyConfig, metrics
+
+    m = metrics(pred, [(c.ux, c.uy, c.solid == 0) for c in truth], AccuracyConfig(strong_factor=strong))
+    return {"rel_l2_mean": m["rel_l2_mean"], "strong_iou": m["strong_iou"]}
 
 
 def _median_ms(fn: Callable[[], Any], reps: int) -> float:

@@ -26,7 +26,7 @@ from typing import Any
 
 import numpy as np
 
-from benchmarks.flight import FlightCase, bootstrap_gap, fly_cases, json_safe, rates
+from benchmarks.flight import FlightCase, cfd_field, fly_cases, json_safe, paired_gap, rates
 from protocol.layout import Layout, WindCondition, load_layout_file, random_layout
 from protocol.schemas import WindField
 
@@ -92,11 +92,8 @@ def _fields(items: list[tuple[FlightCase, Any]], model: Any) -> dict[str, list[W
     """OpenFOAM truth and the surrogate's prediction, in m/s, for each (FlightCase, CFD Case)."""
     out: dict[str, list[WindField]] = {"cfd": [], "surrogate": []}
     for fc, c in items:
-        w = WindCondition(fc.angle_deg, fc.speed_ms)
-        dx = c.layout.district_size_m / c.ux.shape[0]
-        out["cfd"].append(WindField((c.ux * fc.speed_ms).astype(np.float32), (c.uy * fc.speed_ms).astype(np.float32),
-                                    dx, wind=w, model="openfoam"))
-        out["surrogate"].append(model.predict([c.layout], [w])[0])
+        out["cfd"].append(cfd_field(fc, c))
+        out["surrogate"].append(model.predict([c.layout], [WindCondition(fc.angle_deg, fc.speed_ms)])[0])
     return out
 
 
@@ -134,14 +131,8 @@ def summarize(res: dict[tuple[str, str], Any], cfg: ValidationConfig, bootstrap:
         gap_name = "success_gap" if pilot == "policy" else "planner_success_gap"
         col_name = "collision_gap" if pilot == "policy" else "planner_collision_gap"
         for metric, key in (("success", gap_name), ("collision", col_name)):
-            a = {g: [] for g in {r["group"] for r in recs["surrogate"]}}
-            b = {g: [] for g in a}
-            for r in recs["surrogate"]:
-                a[r["group"]].append(float(r["outcome"] == metric))
-            for r in recs["cfd"]:
-                b[r["group"]].append(float(r["outcome"] == metric))
-            point, lo, hi = bootstrap_gap(a, b, cfg.n_boot, cfg.seed) if bootstrap and len(a) > 1 else (
-                float(np.mean(sum(a.values(), [])) - np.mean(sum(b.values(), []))), float("nan"), float("nan"))
+            point, lo, hi = paired_gap(recs["surrogate"], recs["cfd"], metric, cfg.n_boot if bootstrap else 0,
+                                       cfg.seed)
             out[key] = point
             out[key + "_ci95"] = [lo, hi]
     return out

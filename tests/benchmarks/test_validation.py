@@ -94,3 +94,16 @@ def test_table1_quick_has_every_row_and_column(tmp_path: Path) -> None:
         assert t["sequential_delay_s"] > t["prefetch_delay_s"]      # the prefetch hides part of the wait
     assert rows["surrogate"]["rel_l2_test"] < rows["analytic"]["rel_l2_test"] < rows["superposition"]["rel_l2_test"]
     assert rows["openfoam"]["ms_per_case"] > 1000 * rows["surrogate"]["ms_per_case"]
+
+
+def test_paired_gap_groups_records_by_layout() -> None:
+    from benchmarks.flight import paired_gap
+
+    rec = lambda g, o: {"group": g, "outcome": o}  # noqa: E731
+    a = [rec("A", "success"), rec("A", "success"), rec("B", "success"), rec("M", "timeout")]
+    b = [rec("A", "success"), rec("A", "timeout"), rec("B", "collision"), rec("M", "success")]
+    point, lo, hi = paired_gap(a, b, "success", 500, 0, skip_groups=("M",))
+    assert point == pytest.approx((2 + 1 - 1 - 0) / 3)          # episode-weighted over A (2) and B (1)
+    assert lo <= point <= hi
+    point, lo, hi = paired_gap(a, b, "collision", 0, 0)
+    assert point == pytest.approx(-0.25) and np.isnan(lo) and np.isnan(hi)
