@@ -81,7 +81,8 @@ def precision_and_time(cfg: Table1Config) -> tuple[dict[str, Any], dict[str, flo
 
     torch.set_num_threads(1)
     model = Surrogate.load(ROOT / cfg.checkpoint, threads=1, precision=cfg.precision)
-    test = sorted((c for c in load_all_cases() if assign_split(c.layout_key) == "test"), key=lambda c: c.name)
+    cases = load_all_cases()
+    test = sorted((c for c in cases if assign_split(c.layout_key) == "test"), key=lambda c: c.name)
     if cfg.quick:
         test = test[:3]
     man = [load_case(p, "manhattan") for p in sorted((MANHATTAN_DIR / "cfd").glob("*.npz"))]
@@ -101,7 +102,7 @@ def precision_and_time(cfg: Table1Config) -> tuple[dict[str, Any], dict[str, flo
         k = max(1, cfg.timing_cases // (4 if name == "superposition" else 1))
         timed = test[: min(k, len(test))]
         ms[name] = float(np.median([_median_ms(lambda c=c: fn(c.layout, unit(c)), 3) for c in timed]))
-    walls = [c.wall_time_s for c in load_all_cases() if np.isfinite(c.wall_time_s)]
+    walls = [c.wall_time_s for c in cases if np.isfinite(c.wall_time_s)]
     man_walls = [c.wall_time_s for c in man if np.isfinite(c.wall_time_s)]
     ms["openfoam"] = 1e3 * float(np.median(walls)) if walls else float("nan")
     ms["openfoam_manhattan"] = 1e3 * float(np.median(man_walls)) if man_walls else float("nan")
