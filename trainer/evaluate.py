@@ -294,8 +294,7 @@ def evaluate(args: argparse.Namespace) -> dict[str, Any]:
 def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
     try:
-        validate_inputs(args)
-        summary = evaluate(args)
+        summary = evaluate(args)          # checks every input first (eval_cli.validate_inputs)
     except (FileNotFoundError, ValueError, RuntimeError, TimeoutError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
