@@ -143,6 +143,7 @@ class TrainConfig:
     max_iterations: int = 3000
     seed: int = 1
     save_every: int = 10                 # iterations between checkpoints (atomic write)
+    snapshot_iterations: tuple[int, ...] = ()   # also keep it{N:04d}.pt after these iterations (learning check)
     run_dir: str = "runs/train"
     model: ModelConfig = field(default_factory=ModelConfig)
     ppo: PPOConfig = field(default_factory=PPOConfig)
@@ -162,6 +163,8 @@ class TrainConfig:
             raise ValueError(f"wind.transfer must be prefetch or sequential, got {self.wind.transfer!r}")
         if self.wind.model not in ("surrogate", "analytic", "uniform"):
             raise ValueError(f"wind.model must be surrogate, analytic or uniform, got {self.wind.model!r}")
+        if any(int(n) < 1 for n in self.snapshot_iterations):
+            raise ValueError(f"snapshot_iterations must be >= 1, got {self.snapshot_iterations}")
         if not 1 <= self.curriculum.start_phase <= 4:
             raise ValueError(f"curriculum.start_phase must be 1..4, got {self.curriculum.start_phase}")
 
@@ -242,14 +245,12 @@ def quick_config(run_dir: str = "runs/quick") -> TrainConfig:
     """The documented ``--quick`` setting: 32 envs x 32 steps x 120 iterations (123 k samples): 80 DAgger
     iterations then 40 PPO, the same network at half width (128), phase 1 (still air; phase 2 would need 60 %
     success over 30 episodes and then uses the analytic wind model, so no surrogate checkpoint is needed).
-    Measured (`make up-quick`, v0.3 with the safety filter on): 109 s wall; the student's phase-1 success over
-    its last 30 episodes reaches 0.6-0.7 by iteration ~45, the curriculum moves to phase 2 (analytic wind) and
-    success falls there as the wind starts (time-outs, no collisions); without the filter (v0.2) the mean reward
-    climbed from about -9 (crashing at once) to 20-50. Crossing the district in wind needs the full run.
-    Session 7: 108 s of training, then ``trainer.train.before_after`` flies the untrained and the trained policy
-    on the same 16 still-air episodes: success 0.00 -> 0.31 (123 s in all)."""
+    Snapshots after iterations 40 and 80 feed ``trainer.train.learning_check`` (the policy alone on the same 16
+    still-air episodes at 0 / 40 / 80 / 120). Measured (`make up-quick`, session 8): 116 s of training, 145 s in
+    all; success 0.00 / 0.19 / 0.25 / 0.31, mean reward -10.9 / 63.5 / 73.1 / 83.7."""
     return TrainConfig(
         num_envs=32, num_steps_per_env=32, max_iterations=120, save_every=10, run_dir=run_dir,
+        snapshot_iterations=(40, 80),
         model=ModelConfig(hidden_dims=(128, 128), conv_channels=16, rnn_hidden_dim=128),
         ppo=PPOConfig(num_mini_batches=2, num_learning_epochs=3, learning_rate=1e-3),
         curriculum=CurriculumConfig(advance_success=(0.6, 0.6, 0.6), window_episodes=30,

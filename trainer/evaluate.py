@@ -122,6 +122,7 @@ def run_mode(actor: PaperLSTMPolicy, env: Any, n_episodes: int, plot_budget: int
     k = env.num_envs
     quota = np.array([n_episodes // k + (1 if i < n_episodes % k else 0) for i in range(k)])
     done_count = np.zeros(k, np.int64)
+    ret = np.zeros(k)                   # running episode return (the paper's reward, Eq. 4-11) per env
     core = env.core
     records: list[dict[str, Any]] = []
     trajs: list[dict[str, Any]] = []
@@ -153,9 +154,10 @@ def run_mode(actor: PaperLSTMPolicy, env: Any, n_episodes: int, plot_budget: int
                 raise RuntimeError(f"evaluation did not finish {n_episodes} episodes in {max_steps} steps; "
                                    "an episode should end by its time limit: check the sim's TaskConfig")
             actions = actor(obs, stochastic_output=True) if stochastic else actor(obs)
-            obs, _, dones, extras = env.step(actions)
+            obs, rew, dones, extras = env.step(actions)
             actor.reset(dones)
             steps += 1
+            ret += rew.cpu().numpy()
             d = dones.cpu().numpy() > 0
             for i in live:
                 if not d[i]:
@@ -169,8 +171,8 @@ def run_mode(actor: PaperLSTMPolicy, env: Any, n_episodes: int, plot_budget: int
                     continue
                 outcome = next((o for o in OUTCOMES if log[f"Metrics/{o}_rate"][j] > 0.5), "unknown")
                 rec = {"env": int(i), "outcome": outcome, "time_s": float(log["Metrics/episode_time_s"][j]),
-                       "path_m": float(log["Metrics/path_m"][j]), "inlet_speed_ms": wind_of[int(i)][0],
-                       "inlet_angle_deg": wind_of[int(i)][1]}
+                       "path_m": float(log["Metrics/path_m"][j]), "reward": float(ret[i]),
+                       "inlet_speed_ms": wind_of[int(i)][0], "inlet_angle_deg": wind_of[int(i)][1]}
                 records.append(rec)
                 done_count[i] += 1
                 bar.update(1)
@@ -178,9 +180,20 @@ def run_mode(actor: PaperLSTMPolicy, env: Any, n_episodes: int, plot_budget: int
                     t = live.pop(int(i))
                     t["outcome"] = outcome
                     trajs.append(t)
+            ret[ids] = 0.0
             for i in ids:
                 begin(int(i))
     return records, trajs
+
+
+def pick_plots(trajs: list[dict[str, Any]], n: int) -> list[dict[str, Any]]:
+    """Up to ``n`` trajectories to draw, failures included: non-successes fill up to half (rounded up) of the
+    places first, then successes, then any remaining failures; each group in flight order."""
+    fail = [k for k, t in enumerate(trajs) if t["outcome"] != "success"]
+    succ = [k for k, t in enumerate(trajs) if t["outcome"] == "success"]
+    k_fail = min(len(fail), max(n - len(succ), (n + 1) // 2))
+    chosen = fail[:k_fail] + succ[: n - k_fail]
+    return [trajs[k] for k in sorted(chosen)]
 
 
 def summarize(records: list[dict[str, Any]]) -> dict[str, Any]:
@@ -189,6 +202,7 @@ def summarize(records: list[dict[str, Any]]) -> dict[str, Any]:
     succ = [r for r in records if r["outcome"] == "success"]
     return {"episodes": n, "success_rate": rate["success"], "collision_rate": rate["collision"],
             "timeout_rate": rate["timeout"], "out_of_bounds_rate": rate["out_of_bounds"],
+            "mean_reward": float(np.mean(rew)) if (rew := [r["reward"] for r in records if "reward" in r]) else None,
             "mean_time_s": float(np.mean([r["time_s"] for r in succ])) if succ else None,
             "mean_path_m": float(np.mean([r["path_m"] for r in succ])) if succ else None}
 
@@ -254,7 +268,9 @@ def evaluate(args: argparse.Namespace) -> dict[str, Any]:
                 if shield.enabled:
                     env = ShieldedEnv(env, shield)
                 max_steps = (n_ep // n_env + 2) * int(env.max_episode_length) + 10
-                budget = n_ep if plot_outcomes else max(0, (args.plots * n_ep + args.episodes - 1) // args.episodes)
+                # the first episode of every env (a failure drawn beside the successes, pick_plots), or all
+                # episodes when only some outcomes are wanted
+                budget = n_ep if plot_outcomes else (n_env if args.plots > 0 else 0)
                 recs, tr = run_mode(actor, env, n_ep, budget, max_steps, bar, args.stochastic)
             finally:
                 env.close()
@@ -270,8 +286,10 @@ def evaluate(args: argparse.Namespace) -> dict[str, Any]:
             link.close()
     summary = summarize(records)
     if plot_outcomes:
-        trajs = [t for t in trajs if t["outcome"] in plot_outcomes]
-    for k, t in enumerate(trajs[: args.plots]):
+        trajs = [t for t in trajs if t["outcome"] in plot_outcomes][: args.plots]
+    else:
+        trajs = pick_plots(trajs, args.plots)
+    for k, t in enumerate(trajs):
         path = np.asarray(t["path"])
         trajectory_plot(out / f"eval_traj_{k:02d}.png", t["buildings"], t["size"], [path], [t["outcome"]],
                         [t["target"]], t["ux"], t["uy"],

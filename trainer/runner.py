@@ -34,6 +34,11 @@ from trainer.outcomes import OutcomeCounter
 LATEST = "latest.pt"
 
 
+def snapshot_name(iteration: int) -> str:
+    """File name of the checkpoint kept after ``iteration`` (``TrainConfig.snapshot_iterations``)."""
+    return f"it{iteration:04d}.pt"
+
+
 class StopRequested:
     """SIGINT / SIGTERM latch: the first Ctrl-C (or a SIGTERM, e.g. ``docker stop`` or ``scripts/up.sh`` passing on
     a Ctrl-C) asks the loop to stop after the current iteration and save a checkpoint; a second one raises."""
@@ -207,12 +212,14 @@ class CurriculumRunner(OnPolicyRunner):
                 done += 1
                 bar.update(1)
                 bar.set_postfix_str(
-                    f"{'dagger' if it < cfg.imitation.iterations else 'ppo'} phase={phase} "
+                    f"{_stage(it, cfg, loss)} phase={phase} "
                     f"reward={_nan0(m['mean_reward']):.1f} success={_nan0(m['success_rate']):.2f} "
                     f"window={_nan0(m['window_success_rate']):.2f} wind_wait={wait_s:.2f}s "
                     f"samples/s={m['samples_per_s']:.0f}")
                 if (it + 1) % cfg.save_every == 0:
                     self.save(str(self.run_dir / LATEST))
+                if it + 1 in cfg.snapshot_iterations:
+                    self.save(str(self.run_dir / snapshot_name(it + 1)))
                 if stop.flag or (should_stop is not None and should_stop()):
                     break
         finally:
@@ -222,6 +229,13 @@ class CurriculumRunner(OnPolicyRunner):
             if writer is not None:
                 writer.flush()
         return done
+
+
+def _stage(it: int, cfg: TrainConfig, loss: dict[str, float]) -> str:
+    """The bar's stage field: ``ppo``, or ``dagger(planner=B)`` with B the share of episodes the planner flies."""
+    if it >= cfg.imitation.iterations:
+        return "ppo"
+    return f"dagger(planner={float(loss.get('beta', 0.0)):.2f})"
 
 
 def _mean(xs: Any) -> float:

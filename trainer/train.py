@@ -31,7 +31,7 @@ import torch
 
 from trainer.config import TrainConfig, WindConfig, quick_config, save_json_atomic
 from trainer.envs import DEFAULT_ENDPOINT, WindLink, make_env, make_sim_config, repo_root
-from trainer.runner import LATEST, CurriculumRunner, StopRequested
+from trainer.runner import LATEST, CurriculumRunner, StopRequested, snapshot_name
 
 POLICY_PATH = "checkpoints/policy.pt"
 
@@ -162,26 +162,37 @@ INITIAL = "initial.pt"
 QUICK_CHECK_EPISODES = 16
 
 
-def before_after(run_dir: Path, episodes: int = QUICK_CHECK_EPISODES, seed: int = 123) -> str:
-    """Fly the untrained policy (``initial.pt``) and the trained one on the SAME still-air episodes (unseen
-    layouts, same start/target pairs): the quick run's honest learning figure. The curriculum window cannot show
-    it in 120 iterations: its first episodes to finish are the short successes, the timeouts end later."""
+def learning_check(run_dir: Path, cfg: TrainConfig, episodes: int = QUICK_CHECK_EPISODES, seed: int = 123) -> str:
+    """Fly the untrained policy (``initial.pt``), each snapshot (``cfg.snapshot_iterations``) and the final one
+    on the SAME still-air episodes (unseen layouts, same start/target pairs), the policy alone (no planner, no
+    exploration noise): the quick run's honest learning curve, written to ``learning_check.json``. The bar
+    cannot show it in 120 iterations: during DAgger most episodes are flown by the planner, the first student
+    episodes to finish are the short successes, and the timeouts end last."""
     from trainer.eval_cli import parse_args as eval_args
     from trainer.evaluate import evaluate
 
-    res = {}
-    for name in (INITIAL, LATEST):
-        a = eval_args(["--checkpoint", str(run_dir / name), "--episodes", str(episodes), "--seed", str(seed),
+    final = int(json.loads((run_dir / LATEST).with_suffix(".json").read_text())["iteration"])
+    points = [(0, run_dir / INITIAL)] + [(n, run_dir / snapshot_name(n)) for n in cfg.snapshot_iterations
+                                         if n < final and (run_dir / snapshot_name(n)).exists()]
+    points.append((final, run_dir / LATEST))
+    curve = []
+    for it, path in points:
+        a = eval_args(["--checkpoint", str(path), "--episodes", str(episodes), "--seed", str(seed),
                        "--wind", "none", "--num-envs", str(episodes), "--plots", "0",
-                       "--out", str(run_dir / f"check_{Path(name).stem}")])
-        res[name] = evaluate(a)
-    b, f = res[INITIAL], res[LATEST]
-    d = {"before_after_episodes": episodes, "success_before": b["success_rate"], "success_after": f["success_rate"],
-         "collision_before": b["collision_rate"], "collision_after": f["collision_rate"]}
-    save_json_atomic(run_dir / "before_after.json", d)
-    return (f"quick check, the same {episodes} still-air episodes on unseen layouts: success "
-            f"{b['success_rate']:.2f} -> {f['success_rate']:.2f}, collisions {b['collision_rate']:.2f} -> "
-            f"{f['collision_rate']:.2f} (untrained -> trained; {run_dir / 'before_after.json'})")
+                       "--out", str(run_dir / f"check_{path.stem}")])
+        r = evaluate(a)
+        curve.append({"iteration": it, "checkpoint": path.name, "success_rate": r["success_rate"],
+                      "collision_rate": r["collision_rate"], "mean_reward": r["mean_reward"]})
+    save_json_atomic(run_dir / "learning_check.json", {"episodes": episodes, "seed": seed, "wind": "none",
+                                                        "curve": curve})
+    cols = "".join(f"{c['iteration']:>8d}" for c in curve)
+    return "\n".join([
+        f"learning check: the policy alone on the same {episodes} still-air episodes (unseen layouts); "
+        f"{run_dir / 'learning_check.json'}",
+        f"  iteration {cols}",
+        "  success   " + "".join(f"{c['success_rate']:8.2f}" for c in curve),
+        "  collision " + "".join(f"{c['collision_rate']:8.2f}" for c in curve),
+        "  reward    " + "".join(f"{c['mean_reward']:8.1f}" for c in curve)])
 
 
 def header(cfg: TrainConfig, run_dir: Path, resume_path: Path | None, args: argparse.Namespace) -> str:
@@ -209,9 +220,10 @@ def header(cfg: TrainConfig, run_dir: Path, resume_path: Path | None, args: argp
         f"{run_dir / 'metrics.jsonl'}; networks and rsl-rl logs {run_dir / 'train_log.txt'}",
         "  TensorBoard: .venv/bin/tensorboard --logdir runs;  resume: python -m trainer.main --resume --run-dir "
         f"{run_dir}",
-        "  bar: dagger|ppo = the stage, phase = curriculum phase, reward = mean episode reward (last 100), success "
-        "= this iteration's episodes, window = success over the curriculum window, wind_wait = time spent waiting "
-        "for wind this iteration, samples/s = env steps per second (collect + update)",
+        "  bar: dagger(planner=share of episodes the planner flies)|ppo = the stage, phase = curriculum phase, "
+        "reward = mean episode reward (last 100),\n       success = this iteration's policy-flown episodes, window = "
+        "their success over the curriculum window, wind_wait = time spent waiting for wind this iteration,\n"
+        "       samples/s = env steps per second (collect + update)",
     ]
     return "\n".join(lines)
 
@@ -317,7 +329,7 @@ def run(args: argparse.Namespace) -> int:
                           **{k: meta["metrics"].get(k) for k in ("success_rate", "window_success_rate",
                                                                   "collision_rate", "mean_reward")}}))
         if args.quick and args.iterations is None and (run_dir / INITIAL).exists() and code == 0:
-            print(before_after(run_dir))      # the full quick budget ran: how much did it learn?
+            print(learning_check(run_dir, cfg))   # the full quick budget ran: how much did it learn?
         if args.export:
             print(f"exported {export_policy(run_dir)}")
     return code

@@ -14,14 +14,15 @@ def test_parse_outcomes() -> None:
 
 
 def test_summarize_hand_computed() -> None:
-    recs = [{"outcome": "success", "time_s": 60.0, "path_m": 900.0},
-            {"outcome": "success", "time_s": 80.0, "path_m": 1100.0},
-            {"outcome": "timeout", "time_s": 180.0, "path_m": 500.0},
-            {"outcome": "collision", "time_s": 10.0, "path_m": 100.0}]
+    recs = [{"outcome": "success", "time_s": 60.0, "path_m": 900.0, "reward": 100.0},
+            {"outcome": "success", "time_s": 80.0, "path_m": 1100.0, "reward": 90.0},
+            {"outcome": "timeout", "time_s": 180.0, "path_m": 500.0, "reward": 10.0},
+            {"outcome": "collision", "time_s": 10.0, "path_m": 100.0, "reward": -20.0}]
     s = summarize(recs)
     assert s["episodes"] == 4
     assert (s["success_rate"], s["timeout_rate"], s["collision_rate"], s["out_of_bounds_rate"]) == (0.5, 0.25, 0.25, 0.0)
     assert s["mean_time_s"] == 70.0 and s["mean_path_m"] == 1000.0   # over successes only
+    assert s["mean_reward"] == 45.0                                    # over all episodes
 
 
 def test_wind_precision_reaches_the_server_command() -> None:
