@@ -40,14 +40,17 @@ def test_busy_port_fails_within_10_s_naming_the_listener_error() -> None:
 
 def test_stop_request_saves_a_checkpoint_and_exits_0(tmp_path: Path) -> None:
     run = tmp_path / "run"
+    # its own process group with SIGINT at its default, as a shell's foreground job: Ctrl-C reaches every process
     p = subprocess.Popen(["bash", "scripts/up.sh", "--quick", "--run-dir", str(run), "--no-progress"], cwd=REPO,
-                         env=_env(_free_port()), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+                         env=_env(_free_port()), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                         start_new_session=True,
+                         preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     try:
         deadline = time.monotonic() + 120
         while not (run / "metrics.jsonl").is_file():          # training has started
             assert p.poll() is None and time.monotonic() < deadline, p.stdout.read() if p.poll() is not None else ""
             time.sleep(0.5)
-        p.send_signal(signal.SIGINT)                          # Ctrl-C reaches up.sh
+        os.killpg(p.pid, signal.SIGINT)                       # Ctrl-C: the terminal signals the whole group
         out, _ = p.communicate(timeout=120)
     finally:
         if p.poll() is None:
