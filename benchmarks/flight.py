@@ -88,7 +88,8 @@ def fly_cases(pilot: str, cases: list[FlightCase], fields: list[WindField], epis
             sim_cfg = dataclasses.replace(sim_cfg, task=sim_task(task, max_episode_s))
         env = make_env(sim_cfg, wind=PerEnvFieldWind(env_fields))
         try:
-            starts, targets = env.core.start.copy(), env.core.target.copy()
+            st = env.privileged()
+            starts, targets = st.start_w_m.copy(), st.target_w_m.copy()
             cfg = None
             if pilot == "expert":
                 actor: Any = ExpertPilot(env)

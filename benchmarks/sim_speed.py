@@ -27,8 +27,10 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
+from protocol.layout import DISTRICT_SIZE_M
 from sim_server.config import PerceptionConfig, SimConfig, TaskConfig
 from sim_server.gym_env import DistrictEnv
+from sim_server.observation import POS_SLICE, TARGET_SLICE
 from sim_server.vec_env import DistrictVecEnv
 
 
@@ -46,12 +48,14 @@ def _vec_rate(cfg: SimConfig, seconds: float, warmup_steps: int) -> tuple[float,
         env.warm_layouts()
         rng = np.random.default_rng(cfg.seed)
         n = cfg.num_envs
+        scale_pos = np.array([DISTRICT_SIZE_M, DISTRICT_SIZE_M, cfg.drone.ceiling_m])   # obs x, y / L, z / ceiling
 
         def act() -> torch.Tensor:
             # the pilot reads the target offset and position from the observation (works with workers too)
             o = env._obs.astype(np.float64)
-            pos = np.stack([o[:, 78] * 914.4, o[:, 79] * 914.4, o[:, 80] * 61.0], 1)
-            return torch.from_numpy(_pilot(pos, pos + o[:, 72:75] * 914.4, rng.standard_normal((n, 3))))
+            pos = o[:, POS_SLICE] * scale_pos
+            return torch.from_numpy(_pilot(pos, pos + o[:, TARGET_SLICE] * DISTRICT_SIZE_M,
+                                           rng.standard_normal((n, 3))))
 
         for _ in range(warmup_steps):
             env.step(act())

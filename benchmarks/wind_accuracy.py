@@ -23,6 +23,8 @@ from pathlib import Path
 
 import numpy as np
 
+from protocol.layout import DISTRICT_SIZE_M
+
 ROOT = Path(__file__).resolve().parents[1]
 
 
@@ -157,7 +159,7 @@ def _figure(items: list, preds: dict, res: dict, path: Path) -> None:
         for cidx, m in enumerate(maps + [err]):
             ax = axes[r, cidx]
             im = ax.imshow(m, origin="lower", cmap="magma" if cidx == 4 else "viridis",
-                           vmin=0, vmax=0.6 if cidx == 4 else 1.8, extent=(0, 914.4, 0, 914.4))
+                           vmin=0, vmax=0.6 if cidx == 4 else 1.8, extent=(0, DISTRICT_SIZE_M, 0, DISTRICT_SIZE_M))
             title = cols[cidx]
             if 1 <= cidx <= 3:
                 key = ("surrogate", "superposition", "analytic")[cidx - 1]

@@ -29,12 +29,14 @@ from typing import TYPE_CHECKING, Union
 
 import numpy as np
 
+from protocol.layout import DISTRICT_SIZE_M
+
 if TYPE_CHECKING:  # runtime import is lazy so that this module loads on its own
     from protocol.layout import Layout, WindCondition
 
 SCHEMA_VERSION = 1
 DEFAULT_GRID_N = 128
-_DISTRICT_SIZE_M = 914.4  # same value as protocol.layout.DISTRICT_SIZE_M (kept here to avoid an import cycle)
+_DISTRICT_SIZE_M = DISTRICT_SIZE_M
 
 
 class ErrorCode(str, enum.Enum):

@@ -28,6 +28,8 @@ import math
 
 import cv2
 import numpy as np
+
+from protocol.layout import DISTRICT_SIZE_M
 import pybullet as p
 
 from sim_server.config import PerceptionConfig
@@ -56,11 +58,11 @@ class CameraPerception:
         self.cids = [p.connect(p.DIRECT) for _ in range(num_envs)]
         self.bodies: list[list[int]] = [[] for _ in range(num_envs)]
         self._shapes: list[dict[bytes, list[int]]] = [{} for _ in range(num_envs)]
-        self.size_m = np.full(num_envs, 914.4)
+        self.size_m = np.full(num_envs, DISTRICT_SIZE_M)
         self.last_images: list[tuple[np.ndarray, np.ndarray]] = []
 
     def set_buildings(self, env_id: int, rects_m: np.ndarray, heights_m: np.ndarray,
-                      district_size_m: float = 914.4) -> None:
+                      district_size_m: float = DISTRICT_SIZE_M) -> None:
         """The env's district as ONE fixed-base multibody with a link per building (render clients never step;
         one createMultiBody is ~1 ms against ~7 ms for 49 bodies). Box shapes are cached per layout."""
         c = self.cids[env_id]

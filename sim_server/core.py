@@ -12,6 +12,8 @@ from typing import Any
 
 import numpy as np
 
+from protocol.layout import DISTRICT_SIZE_M
+
 from protocol.layout import Layout, WindCondition
 from protocol.schemas import WindField
 from sim_server.config import SimConfig, TaskConfig
@@ -52,7 +54,7 @@ class DistrictCore:
         self.rects = np.tile(np.array([-1e7, -1e7, -1e7 + 1e-3, -1e7 + 1e-3]), (n, self.b_max, 1))
         self.valid = np.zeros((n, self.b_max), bool)
         self.heights = np.zeros((n, self.b_max))
-        self.size_m = np.full(n, 914.4)
+        self.size_m = np.full(n, DISTRICT_SIZE_M)
         self.layouts: list[Layout | None] = [None] * n
         self.winds: list[WindCondition | None] = [None] * n
         self.fields: list[WindField | None] = [None] * n
@@ -61,6 +63,7 @@ class DistrictCore:
         self.yaw = np.zeros(n)
         self.dis0, self.dis_prev, self.dis_wind, self.path_m = np.ones(n), np.ones(n), np.zeros(n), np.zeros(n)
         self.steps = np.zeros(n, np.int64)
+        self.scene_serial = np.zeros(n, np.int64)     # +1 per new layout / wind field (sim_server/privileged.py)
         self.max_steps = np.full(n, cfg.max_episode_steps(cfg.task), np.int64)
         self.stuck_on = np.zeros(n, bool)
         self.has_strong = np.zeros(n, bool)
@@ -177,6 +180,7 @@ class DistrictCore:
             if self.camera is not None:
                 self.camera.set_buildings(i, layout.buildings_m, h, layout.district_size_m)
         self.layouts[i], self.winds[i], self.fields[i] = layout, wind, field
+        self.scene_serial[i] += 1
         self.grid.set_field(i, field, layout.district_size_m)
         self.start[i], self.target[i] = start, target
         self.task_of[i] = task
@@ -203,6 +207,7 @@ class DistrictCore:
             for i in ids.tolist():
                 self.fields[i] = field
                 self.grid.set_field(i, field, self.size_m[i])
+                self.scene_serial[i] += 1
         self.world.reset_drones(ids, pos, vel)
         self._begin(ids)
 

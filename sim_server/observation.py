@@ -4,15 +4,17 @@ Index range | content (all relative to the drone where marked) | normalisation
 ------------|--------------------------------------------------|--------------
 0-71   | 3 buildings x 8 vertices x (x, y, z): vertex - drone position, nearest visible building first,     | / 100 m
        | vertex k = (x max if k&1, y max if k&2, z = height if k&4 else 0); zeros for missing buildings     |
-72-74  | target offset: target - drone position (x, y, z)                                                 | / 914.4 m
-75-77  | drone ground velocity (vx, vy, vz)                                                               | / 13.4 m/s
-78-80  | drone position in the district (x, y, z)                                                         | x, y / 914.4 m; z / 61 m
-81-83  | wind drift: mean ground velocity over the last action minus the commanded velocity                | / 13.4 m/s
+72-74  | target offset: target - drone position (x, y, z)                                                 | / district side L
+75-77  | drone ground velocity (vx, vy, vz)                                                               | / top airspeed 13.4 m/s
+78-80  | drone position in the district (x, y, z)                                                         | x, y / L; z / ceiling 61 m
+81-83  | wind drift: mean ground velocity over the last action minus the commanded velocity                | / top airspeed 13.4 m/s
        | (``v_des_xy`` airspeed command, ``v_des_z`` climb command); in steady wind w this is (w_x, w_y, 0) |
 84-86  | most recent strong-wind position (where the drone last stood in |U| >= strong threshold) - drone   | / 100 m
        | position; zeros before the first strong-wind encounter of the episode                             |
 
-Every value is clipped to [-OBS_CLIP, OBS_CLIP].
+Every value is clipped to [-OBS_CLIP, OBS_CLIP]. Beside the 87 values, the vectorised env's observation
+TensorDict carries each env's district side in metres (group ``DISTRICT_KEY``, shape (N, 1)): the mission area
+is known to the pilot, and the safety filter and the network's edge features need it in metres.
 """
 
 from __future__ import annotations
@@ -30,6 +32,7 @@ STRONG_SLICE = slice(84, 87)
 BOX_SCALE_M = 100.0
 STRONG_SCALE_M = 100.0
 OBS_CLIP = 10.0
+DISTRICT_KEY = "district_m"   # the observation TensorDict's (N, 1) group: each env's district side, metres
 
 
 def build_observation(box_vertices_m: np.ndarray, box_ok: np.ndarray, pos_m: np.ndarray, vel_ms: np.ndarray,

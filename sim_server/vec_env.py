@@ -13,7 +13,7 @@ Usage (trainer)::
     env.set_task(TaskConfig(wind_mode="none"))            # phase 1; applies at each env's next reset
     env.set_task(TaskConfig(wind_mode="random", speed_range_ms=(1.3, 20.0)))                  # phase 2 / 4
     env.set_task(TaskConfig(wind_mode="headwind", retry_on_timeout=True, stuck_penalty=True))  # phase 3
-    obs = env.get_observations()                          # TensorDict {"policy": (N, 87) float32}
+    obs = env.get_observations()      # TensorDict {"policy": (N, 87) float32, "district_m": (N, 1) side in m}
     obs, rew, dones, extras = env.step(actions)           # actions (N, 3) any real values; clipped to [-1, 1] here
 
 * ``ProtocolWind(client, transfer_cfg, prefetch)``: ``client`` a ``protocol.client.WindClient``; the env builds the
@@ -36,6 +36,8 @@ Usage (trainer)::
 * Speed: one PyBullet DIRECT world per process holds all envs (districts at offsets, one triangle-mesh body per
   district). ``SimConfig(workers=2)`` splits the envs over 2 worker processes (local wind sources only; then
   ``env.core`` is None); see benchmarks/sim_speed.py for 1 vs 2 workers.
+* Privileged ground truth (planner, evaluation; never the policy): ``env.privileged()`` and
+  ``env.scenes(env_ids)`` (sim_server/privileged.py), the same with and without workers.
 """
 
 from __future__ import annotations
@@ -47,7 +49,8 @@ from tensordict import TensorDict
 
 from sim_server.config import SimConfig, TaskConfig
 from sim_server.core import DistrictCore
-from sim_server.observation import OBS_DIM
+from sim_server.observation import DISTRICT_KEY, OBS_DIM
+from sim_server.privileged import PrivilegedState, Scene, scene_of, state_of
 from sim_server.wind import WindSource
 from sim_server.workers import WorkerPool
 
@@ -98,9 +101,25 @@ class DistrictVecEnv(VecEnv):
     def get_observations(self) -> TensorDict:
         return self._pack(self._obs)
 
+    def privileged(self) -> PrivilegedState:
+        """Ground truth after the last step (auto-resets included), for the planner and evaluation only."""
+        return self.pool.state if self.pool is not None else state_of(self.core)
+
+    def scenes(self, env_ids: np.ndarray | list[int]) -> list[Scene]:
+        """The current :class:`Scene` (layout, inlet, wind field) of each of ``env_ids``."""
+        ids = np.asarray(env_ids, np.int64).reshape(-1)
+        if ids.size and (ids.min() < 0 or ids.max() >= self.num_envs):
+            raise IndexError(f"scenes: env ids must be in [0, {self.num_envs}), got {ids.tolist()}")
+        if self.pool is not None:
+            return self.pool.scenes(ids)
+        return [scene_of(self.core, int(i)) for i in ids.tolist()]
+
     def _pack(self, obs: np.ndarray) -> TensorDict:
-        return TensorDict({"policy": torch.from_numpy(obs.copy()).to(self.device)}, batch_size=[self.num_envs],
-                          device=self.device)
+        size = self.pool.state.district_size_m if self.pool is not None else self.core.size_m
+        side = size.astype(np.float32).reshape(-1, 1)
+        return TensorDict({"policy": torch.from_numpy(obs.copy()).to(self.device),
+                           DISTRICT_KEY: torch.from_numpy(side).to(self.device)},
+                          batch_size=[self.num_envs], device=self.device)
 
     def _sync_runner_lengths(self) -> None:
         # the runner may overwrite episode_length_buf (init_at_random_ep_len): honour it as elapsed steps

@@ -23,6 +23,8 @@ from typing import Any, Callable, Sequence
 
 import numpy as np
 
+from protocol.layout import DISTRICT_SIZE_M
+
 from protocol.layout import Layout, WindCondition
 from protocol.schemas import WindField
 
@@ -213,7 +215,7 @@ class WindGrid:
         self.n_envs, self.g = int(num_envs), int(grid_n)
         self.ux = np.zeros((num_envs, self.g, self.g), np.float32)
         self.uy = np.zeros((num_envs, self.g, self.g), np.float32)
-        self.inv_dx = np.full(num_envs, self.g / 914.4)
+        self.inv_dx = np.full(num_envs, self.g / DISTRICT_SIZE_M)
         self.active = np.zeros(num_envs, bool)
         self._base = (np.arange(num_envs) * self.g * self.g)
 

@@ -15,6 +15,7 @@ from typing import Any
 import numpy as np
 
 from sim_server.config import SimConfig, TaskConfig
+from sim_server.privileged import PrivilegedState, Scene, scene_of, state_of
 from sim_server.wind import FieldFileWind, NoWind, UniformWind, WindSource
 
 
@@ -24,7 +25,7 @@ def _worker(conn: Any, cfg: SimConfig, source: WindSource | None) -> None:
     core = DistrictCore(cfg, source)
     try:
         core.reset(np.arange(core.n))
-        conn.send(("obs", core.observe(), core.steps.copy(), core.max_steps.copy()))
+        conn.send(("obs", core.observe(), core.steps.copy(), core.max_steps.copy(), state_of(core)))
         while True:
             msg = conn.recv()
             kind = msg[0]
@@ -35,7 +36,7 @@ def _worker(conn: Any, cfg: SimConfig, source: WindSource | None) -> None:
                 summ = core.episode_summary(ids, info) if ids.size else None
                 if ids.size:
                     core.reset(ids, allow_retry=True, timed_out=trunc)
-                conn.send((core.observe(), rew, done, trunc, core.steps.copy(), summ))
+                conn.send((core.observe(), rew, done, trunc, core.steps.copy(), summ, state_of(core)))
             elif kind == "set_task":
                 core.set_task(msg[1])
                 conn.send(("ok",))
@@ -44,6 +45,8 @@ def _worker(conn: Any, cfg: SimConfig, source: WindSource | None) -> None:
             elif kind == "set_steps":
                 core.steps[:] = np.minimum(msg[1], core.max_steps - 1)
                 conn.send(("ok",))
+            elif kind == "scenes":
+                conn.send(("ok", [scene_of(core, int(i)) for i in msg[1]]))
             elif kind == "close":
                 break
             else:
@@ -83,6 +86,7 @@ class WorkerPool:
         self.obs = np.concatenate([f[1] for f in first])
         self.steps = np.concatenate([f[2] for f in first])
         self.max_steps = np.concatenate([f[3] for f in first])
+        self.state = PrivilegedState.concat([f[4] for f in first])
 
     def _recv(self, conn: Any) -> Any:
         try:
@@ -101,7 +105,20 @@ class WorkerPool:
         self.steps = np.concatenate([o[4] for o in outs])
         summs = [o[5] for o in outs if o[5] is not None]
         summ = {k: np.concatenate([s[k] for s in summs]) for k in summs[0]} if summs else None
+        self.state = PrivilegedState.concat([o[6] for o in outs])
         return obs, rew, done, trunc, summ
+
+    def scenes(self, env_ids: np.ndarray) -> list[Scene]:
+        """The scenes of global ``env_ids`` (asked from the workers that own them), in the order given."""
+        ids = np.asarray(env_ids, np.int64)
+        owner = [next(k for k, sl in enumerate(self.slices) if sl.start <= i < sl.stop) for i in ids.tolist()]
+        got: dict[int, Scene] = {}
+        for k, (c, sl) in enumerate(zip(self.conns, self.slices)):
+            mine = [int(i) for i, o in zip(ids.tolist(), owner) if o == k]
+            if mine:
+                c.send(("scenes", [i - sl.start for i in mine]))
+                got.update(zip(mine, self._recv(c)[1]))
+        return [got[int(i)] for i in ids.tolist()]
 
     def set_task(self, task: TaskConfig) -> None:
         for c in self.conns:

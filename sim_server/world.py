@@ -31,6 +31,8 @@ from __future__ import annotations
 import math
 
 import numpy as np
+
+from protocol.layout import DISTRICT_SIZE_M
 import pybullet as p
 
 from sim_server.config import DroneConfig
@@ -41,7 +43,7 @@ _BOX_TRIANGLES = np.array([[q[0], q[1], q[2], q[0], q[2], q[3]] for q in _QUADS]
 
 
 class PyBulletWorld:
-    def __init__(self, num_envs: int, drone: DroneConfig, dt_physics_s: float, district_size_m: float = 914.4,
+    def __init__(self, num_envs: int, drone: DroneConfig, dt_physics_s: float, district_size_m: float = DISTRICT_SIZE_M,
                  spacing_m: float | None = None) -> None:
         self.n = int(num_envs)
         self.dt = float(dt_physics_s)

@@ -124,8 +124,7 @@ class ShieldConfig:
     passes: int = 2
     memory_steps: int = 15              # remember perceived footprints for 15 steps (3 s at 5 Hz)
     memory_keep: int = 4                # constraints from the 4 nearest remembered footprints
-    top_airspeed_ms: float = 13.4       # DroneConfig.top_airspeed_ms
-    district_m: float = 914.4           # DistrictConfig side (the observation stores x / L)
+    # the drone's top airspeed and each env's district side come from the env (DroneConfig, DISTRICT_KEY)
 
     def __post_init__(self) -> None:
         if not self.gain_per_s > 0 or self.margin_m < 0 or self.passes < 1 or self.memory_steps < 1 \
@@ -209,6 +208,8 @@ class TrainConfig:
             kwargs = dict(_ABSENT_MEANS.get(cls.__name__, {}))
             names = {f.name: f for f in dataclasses.fields(cls)}
             for k, v in data.items():
+                if k in _RETIRED.get(cls.__name__, ()):
+                    continue
                 if k not in names:
                     raise ValueError(f"unknown key {k!r} for {cls.__name__} in the config JSON; remove it")
                 sub = _NESTED.get((cls.__name__, k))
@@ -230,6 +231,9 @@ _ABSENT_MEANS: dict[str, dict[str, Any]] = {
     "ModelConfig": {"box_features": False, "edge_features": False},
     "TrainConfig": {"imitation": ImitationConfig(iterations=0), "shield": ShieldConfig(enabled=False)},
 }
+
+# keys of configs saved before a field moved elsewhere: dropped on load (the value now comes from the env)
+_RETIRED: dict[str, set[str]] = {"ShieldConfig": {"top_airspeed_ms", "district_m"}}
 
 _NESTED: dict[tuple[str, str], type] = {
     ("TrainConfig", "model"): ModelConfig,

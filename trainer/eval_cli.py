@@ -62,6 +62,8 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--stochastic", action="store_true",
                     help="sample actions from the policy's Gaussian (seeded by --seed) instead of flying its mean")
     ap.add_argument("--max-episode-s", type=float, default=None, help="time limit in s (default: the training one)")
+    ap.add_argument("--workers", type=int, default=1,
+                    help="simulator worker processes (> 1 only with a local wind: --wind none|uniform or --wind-field)")
     return ap
 
 
@@ -134,6 +136,11 @@ def validate_inputs(args: argparse.Namespace) -> None:
         raise InputError(f"--plots: must be >= 0, got {args.plots}")
     if args.max_episode_s is not None and not (math.isfinite(args.max_episode_s) and args.max_episode_s > 0):
         raise InputError(f"--max-episode-s: must be a positive number of seconds, got {args.max_episode_s}")
+    if args.workers < 1:
+        raise InputError(f"--workers: must be >= 1, got {args.workers}")
+    if args.workers > 1 and args.wind_field is None and args.wind in ("surrogate", "analytic"):
+        raise InputError(f"--workers {args.workers}: the {args.wind} wind server reaches one process only; use "
+                         "--workers 1, or a local wind (--wind none|uniform, or --wind-field FILE)")
     if args.stochastic and args.pilot != "policy":
         raise InputError("--stochastic samples the policy's actions; it does not apply to --pilot expert")
     try:

@@ -84,7 +84,7 @@ class ExpertPilot:
     def __init__(self, env: Any) -> None:
         from trainer.expert import PlanningExpert
 
-        self.expert = PlanningExpert(env.core)
+        self.expert = PlanningExpert(env)
 
     def __call__(self, obs: Any) -> Any:
         import torch
@@ -123,30 +123,28 @@ def run_mode(actor: PaperLSTMPolicy, env: Any, n_episodes: int, plot_budget: int
     quota = np.array([n_episodes // k + (1 if i < n_episodes % k else 0) for i in range(k)])
     done_count = np.zeros(k, np.int64)
     ret = np.zeros(k)                   # running episode return (the paper's reward, Eq. 4-11) per env
-    core = env.core
     records: list[dict[str, Any]] = []
     trajs: list[dict[str, Any]] = []
     live: dict[int, dict[str, Any]] = {}
     wind_of: dict[int, tuple[float, float]] = {}
 
-    def begin(i: int) -> None:
-        w = core.winds[i]
-        wind_of[i] = (float(w.speed_ms), float(w.angle_deg)) if w is not None and core.grid.active[i] else (0.0, 0.0)
-        wanted = (i in plot_envs and done_count[i] == 0) if plot_envs is not None else (
-            len(trajs) + len(live) < plot_budget and done_count[i] < quota[i])
-        if wanted:
-            active = bool(core.grid.active[i])
-            live[i] = {"env": i, "inlet": wind_of[i], "path": [core.pos[i].copy()], "target": core.target[i].copy(),
-                       "buildings": core.rects[i][core.valid[i]].copy(), "size": float(core.size_m[i]),
-                       "ux": core.grid.ux[i].copy() if active else None,
-                       "uy": core.grid.uy[i].copy() if active else None}
+    def begin(ids: list[int]) -> None:
+        """Episodes start in envs ``ids``: note their inlet; record the wanted ones' paths."""
+        st = env.privileged()
+        for i, sc in zip(ids, env.scenes(ids)):
+            wind_of[i] = (sc.inlet_speed_ms, sc.inlet_angle_deg)
+            wanted = (i in plot_envs and done_count[i] == 0) if plot_envs is not None else (
+                len(trajs) + len(live) < plot_budget and done_count[i] < quota[i])
+            if wanted:
+                live[i] = {"env": i, "inlet": wind_of[i], "path": [st.pos_w_m[i].copy()],
+                           "target": st.target_w_m[i].copy(), "buildings": np.array(sc.rects_m),
+                           "size": sc.district_size_m, "ux": sc.wind_ux_ms, "uy": sc.wind_uy_ms}
 
     import torch
 
     obs = env.get_observations()
     actor.reset()
-    for i in range(k):
-        begin(i)
+    begin(list(range(k)))
     steps = 0
     with torch.inference_mode():
         while (done_count < quota).any():
@@ -159,9 +157,11 @@ def run_mode(actor: PaperLSTMPolicy, env: Any, n_episodes: int, plot_budget: int
             steps += 1
             ret += rew.cpu().numpy()
             d = dones.cpu().numpy() > 0
-            for i in live:
-                if not d[i]:
-                    live[i]["path"].append(core.pos[i].copy())
+            if live:
+                pos = env.privileged().pos_w_m
+                for i in live:
+                    if not d[i]:
+                        live[i]["path"].append(pos[i].copy())
             if not d.any():
                 continue
             ids = np.nonzero(d)[0]
@@ -181,8 +181,7 @@ def run_mode(actor: PaperLSTMPolicy, env: Any, n_episodes: int, plot_budget: int
                     t["outcome"] = outcome
                     trajs.append(t)
             ret[ids] = 0.0
-            for i in ids:
-                begin(int(i))
+            begin([int(i) for i in ids])
     return records, trajs
 
 
@@ -255,7 +254,8 @@ def evaluate(args: argparse.Namespace) -> dict[str, Any]:
             extra = {"layout_seed0": EVAL_LAYOUT_SEED0 + args.seed * 10**6, "n_layouts": 10**6}
             if args.layout:
                 extra["layout_file"] = args.layout
-            sim_cfg = make_sim_config(n_env, args.seed * 101 + m_idx, task, wind_source="none", **extra)
+            sim_cfg = make_sim_config(n_env, args.seed * 101 + m_idx, task, wind_source="none",
+                                      workers=min(args.workers, n_env), **extra)
             if args.max_episode_s is not None:
                 sim_cfg = dataclasses.replace(sim_cfg, task=sim_task(task, args.max_episode_s))
             env = make_env(sim_cfg, wind=wind)

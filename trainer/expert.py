@@ -57,22 +57,51 @@ def ground_speed(ux: np.ndarray | float, uy: np.ndarray | float, wx: np.ndarray,
     return np.where(disc >= 0.0, np.maximum(v, 0.0), 0.0)
 
 
-class PlanningExpert:
-    """Labels actions for the envs of a :class:`sim_server.core.DistrictCore` (needs ``workers=1``)."""
+_FAR_RECT = np.array([-1e7, -1e7, -1e7 + 1e-3, -1e7 + 1e-3])    # padding footprint, never the nearest
 
-    def __init__(self, core: Any, cfg: ExpertConfig = ExpertConfig()) -> None:
-        if core is None:
-            raise ValueError("PlanningExpert needs the in-process simulator core: build the env with workers=1")
-        self.core, self.cfg = core, cfg
-        self.n = core.n
-        self.top_ms = core.cfg.drone.top_airspeed_ms
-        self.climb_ms = core.cfg.drone.max_climb_ms
+
+class PlanningExpert:
+    """Labels actions for the envs of a vectorised env (``sim_server.vec_env.DistrictVecEnv`` or a wrapper of
+    it), from its privileged view (``env.privileged()``, ``env.scenes(ids)``; with or without workers)."""
+
+    def __init__(self, env: Any, cfg: ExpertConfig = ExpertConfig()) -> None:
+        if not (hasattr(env, "privileged") and hasattr(env, "scenes")):
+            raise TypeError(f"PlanningExpert needs an env with privileged() and scenes() (DistrictVecEnv), got "
+                            f"{type(env).__name__}")
+        self.env, self.cfg = env, cfg
+        self.n = int(env.num_envs)
+        self.top_ms = env.cfg.drone.top_airspeed_ms
+        self.climb_ms = env.cfg.drone.max_climb_ms
         self._graphs: OrderedDict[tuple[int, int], tuple[Any, ...]] = OrderedDict()
-        self._plans: OrderedDict[tuple[tuple[int, int], int], tuple[np.ndarray, tuple[Any, Any]]] = OrderedDict()
+        self._plans: OrderedDict[tuple[tuple[int, int], int], np.ndarray] = OrderedDict()
         self._key: list[tuple[int, int] | None] = [None] * self.n
         self._pred: np.ndarray | None = None          # (N, cells) predecessor towards the target, -1 at the target
         self._g = 0
         self.wall_dist_m = np.full(self.n, np.inf)   # distance to the nearest building at the last ``actions``
+        self._scene_id = np.full(self.n, -1, np.int64)
+        self._scenes: list[Any] = [None] * self.n
+        self.rects = np.tile(_FAR_RECT, (self.n, 1, 1))     # (N, B, 4) footprints of each env's scene
+        self.valid = np.zeros((self.n, 1), bool)
+        self.state = env.privileged()
+
+    def _refresh(self) -> None:
+        """Read the privileged state; fetch the scenes of the envs whose layout or field changed."""
+        st = self.state = self.env.privileged()
+        changed = np.flatnonzero(st.scene_id != self._scene_id)
+        if not changed.size:
+            return
+        for i, sc in zip(changed.tolist(), self.env.scenes(changed)):
+            self._scenes[i] = sc
+            m = sc.rects_m.shape[0]
+            if m > self.rects.shape[1]:
+                grow = m - self.rects.shape[1]
+                self.rects = np.concatenate([self.rects, np.tile(_FAR_RECT, (self.n, grow, 1))], axis=1)
+                self.valid = np.concatenate([self.valid, np.zeros((self.n, grow), bool)], axis=1)
+            self.rects[i] = _FAR_RECT
+            self.rects[i, :m] = sc.rects_m
+            self.valid[i] = False
+            self.valid[i, :m] = True
+        self._scene_id[changed] = st.scene_id[changed]
 
     # ------------------------------------------------------------------ planning
     def _grid(self, size_m: float) -> int:
@@ -84,18 +113,18 @@ class PlanningExpert:
         Edge cost = travel time (s) x clearance factor; the travel time uses the best ground speed along the edge
         in the local wind (``ground_speed``), so the plan is wind-aware: it prefers sheltered and downwind
         routes. Entry [b, a] holds the cost of flying a -> b, so Dijkstra from the target gives cost-to-go."""
-        core = self.core
+        sc = self._scenes[env_id]
         key = self._field_key(env_id)
         if key in self._graphs:
             self._graphs.move_to_end(key)
-            return self._graphs[key][:3]
+            return self._graphs[key]
         c = self.cfg
-        size = float(core.size_m[env_id])
+        size = float(sc.district_size_m)
         g = self._grid(size)
         cell = size / g
         centres = (np.arange(g) + 0.5) * cell
         free = np.ones((g, g), np.uint8)
-        for x0, y0, x1, y1 in core.rects[env_id][core.valid[env_id]]:   # per building at setup, not per step
+        for x0, y0, x1, y1 in sc.rects_m:   # per building at setup, not per step
             free[np.ix_((centres >= y0) & (centres <= y1), (centres >= x0) & (centres <= x1))] = 0
         dist = cv2.distanceTransform(free, cv2.DIST_L2, 5) * cell            # metres to the nearest building cell
         edge = np.minimum.outer(np.minimum(centres, size - centres), np.minimum(centres, size - centres))
@@ -103,9 +132,9 @@ class PlanningExpert:
         close = np.clip(1.0 - dist / c.clearance_soft_m, 0.0, 1.0) ** 2
         close_e = np.clip(1.0 - edge / c.edge_clearance_m, 0.0, 1.0) ** 2
         w = (1.0 + c.soft_cost * np.maximum(close, close_e)).ravel()
-        if core.grid.active[env_id]:
-            wx = cv2.resize(core.grid.ux[env_id], (g, g), interpolation=cv2.INTER_LINEAR).ravel()
-            wy = cv2.resize(core.grid.uy[env_id], (g, g), interpolation=cv2.INTER_LINEAR).ravel()
+        if sc.wind_ux_ms is not None:
+            wx = cv2.resize(sc.wind_ux_ms, (g, g), interpolation=cv2.INTER_LINEAR).ravel()
+            wy = cv2.resize(sc.wind_uy_ms, (g, g), interpolation=cv2.INTER_LINEAR).ravel()
         else:
             wx = wy = np.zeros(g * g, np.float32)
         idx = np.arange(g * g).reshape(g, g)
@@ -127,21 +156,23 @@ class PlanningExpert:
         graph = coo_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
                            shape=(g * g, g * g)).tocsr()
         out = (graph, blocked.reshape(g, g), g)
-        self._graphs[key] = out + (self._keyed_objects(env_id),)
+        self._graphs[key] = out
         while len(self._graphs) > 64:
             self._graphs.popitem(last=False)
         return out
 
     def _cell_of(self, env_ids: np.ndarray, x_m: np.ndarray, y_m: np.ndarray) -> np.ndarray:
         g = self._g
-        cell = self.core.size_m[env_ids] / g
+        cell = self.state.district_size_m[env_ids] / g
         ix = np.clip((x_m / cell).astype(np.int64), 0, g - 1)
         iy = np.clip((y_m / cell).astype(np.int64), 0, g - 1)
         return iy * g + ix
 
     def replan(self, env_ids: np.ndarray | None = None) -> None:
         """Plan for ``env_ids`` (default: every env whose layout or target changed since the last call)."""
-        core = self.core
+        if env_ids is None:
+            self._refresh()
+        tgt = self.state.target_w_m
         ids = np.arange(self.n) if env_ids is None else np.asarray(env_ids)
         for i in ids:
             graph, blocked, g = self._graph(int(i))
@@ -149,12 +180,11 @@ class PlanningExpert:
                 self._g = g
                 self._pred = np.full((self.n, g * g), -1, np.int32)
                 self._key = [None] * self.n
-            t_cell = int(self._cell_of(np.array([i]), core.target[i:i + 1, 0], core.target[i:i + 1, 1])[0])
+            t_cell = int(self._cell_of(np.array([i]), tgt[i:i + 1, 0], tgt[i:i + 1, 1])[0])
             key = (self._field_key(int(i)), t_cell)
             if self._key[i] == key:
                 continue
-            hit = self._plans.get(key)
-            pred = None if hit is None else hit[0]
+            pred = self._plans.get(key)
             if pred is None:
                 src = t_cell
                 if blocked.ravel()[src]:   # a target next to a wall: start from the nearest free cell
@@ -163,7 +193,7 @@ class PlanningExpert:
                     src = int(free[np.argmin((free // g - ty) ** 2 + (free % g - tx) ** 2)])
                 _, p = dijkstra(graph, directed=True, indices=src, return_predecessors=True)
                 pred = np.where(p < 0, -1, p).astype(np.int32)
-                self._plans[key] = (pred, self._keyed_objects(int(i)))
+                self._plans[key] = pred
                 while len(self._plans) > self.cfg.cache_plans:
                     self._plans.popitem(last=False)
             else:
@@ -172,34 +202,31 @@ class PlanningExpert:
             self._key[i] = key
 
     def _stale(self) -> np.ndarray:
-        core = self.core
         if self._pred is None:
             return np.arange(self.n)
-        cells = self._cell_of(np.arange(self.n), core.target[:, 0], core.target[:, 1])
+        tgt = self.state.target_w_m
+        cells = self._cell_of(np.arange(self.n), tgt[:, 0], tgt[:, 1])
         return np.array([i for i in range(self.n)
                          if self._key[i] != (self._field_key(i), int(cells[i]))], np.int64)
 
     def _field_key(self, i: int) -> tuple[int, int]:
-        """Cache key of env ``i``'s layout and wind field (object ids; the caches hold the objects themselves,
-        see ``_keyed_objects``, so an id cannot be reused by another object while its entry exists)."""
-        core = self.core
-        return id(core.layouts[i]), id(core.fields[i]) if core.grid.active[i] else 0
-
-    def _keyed_objects(self, i: int) -> tuple[Any, Any]:
-        return self.core.layouts[i], self.core.fields[i]
+        """Cache key of env ``i``'s layout and wind field (content keys of its scene: equal layouts and fields
+        share graphs and plans, in any process)."""
+        sc = self._scenes[i]
+        return sc.layout_key, sc.field_key
 
     def _repulsion(self, pos: np.ndarray) -> np.ndarray:
         """(N, 2) m/s push away from the nearest building face inside ``repel_radius_m``."""
-        c, core = self.cfg, self.core
-        r = core.rects
+        c = self.cfg
+        r = self.rects
         qx = np.clip(pos[:, 0:1], r[:, :, 0], r[:, :, 2])
         qy = np.clip(pos[:, 1:2], r[:, :, 1], r[:, :, 3])
         dx, dy = pos[:, 0:1] - qx, pos[:, 1:2] - qy
-        d = np.where(core.valid, np.hypot(dx, dy), np.inf)
+        d = np.where(self.valid, np.hypot(dx, dy), np.inf)
         k = np.argmin(d, axis=1)
         rows = np.arange(self.n)
         dk = d[rows, k]
-        size = core.size_m
+        size = self.state.district_size_m
         edge = np.minimum(np.minimum(pos[:, 0], size - pos[:, 0]), np.minimum(pos[:, 1], size - pos[:, 1]))
         self.wall_dist_m = np.minimum(dk, edge)      # the district edge counts as a wall
         away = np.stack([dx[rows, k], dy[rows, k]], axis=1) / np.maximum(dk, 1e-6)[:, None]
@@ -209,14 +236,15 @@ class PlanningExpert:
     # ------------------------------------------------------------------ acting
     def actions(self) -> np.ndarray:
         """(N, 3) float32 actions in [-1, 1] for the envs' current states (plans refreshed where stale)."""
+        self._refresh()
         stale = self._stale()
         if stale.size:
             self.replan(stale)
-        core, c, g = self.core, self.cfg, self._g
+        st, c, g = self.state, self.cfg, self._g
         n = self.n
         rows = np.arange(n)
-        pos = core.pos
-        cell_m = core.size_m / g
+        pos = st.pos_w_m
+        cell_m = st.district_size_m / g
         cur = self._cell_of(rows, pos[:, 0], pos[:, 1])
         hops = max(1, int(round(c.lookahead_m / float(cell_m.mean()))))
         chain = [cur]
@@ -228,10 +256,10 @@ class PlanningExpert:
             return np.stack([(ix + 0.5) * cell_m, (iy + 0.5) * cell_m], axis=1)
         p1, p2 = centre(chain[hops]), centre(chain[2 * hops])
         unreachable = (self._pred[rows, cur] < 0) & (chain[hops] == cur)
-        d_t = core.target[:, :2] - pos[:, :2]
+        d_t = st.target_w_m[:, :2] - pos[:, :2]
         dist_t = np.linalg.norm(d_t, axis=1)
         near = dist_t < 2.0 * float(cell_m.mean())
-        aim = np.where((near | unreachable)[:, None], core.target[:, :2], p1)
+        aim = np.where((near | unreachable)[:, None], st.target_w_m[:, :2], p1)
         v1 = aim - pos[:, :2]
         n1 = np.linalg.norm(v1, axis=1, keepdims=True)
         u1 = v1 / np.maximum(n1, 1e-6)
@@ -240,7 +268,7 @@ class PlanningExpert:
         cos_turn = np.clip(np.sum(u1 * u2, axis=1), 0.0, 1.0)
         speed = self.top_ms * c.cruise_frac * (c.turn_slow_frac + (1.0 - c.turn_slow_frac) * cos_turn)
         speed = np.minimum(speed, self.top_ms * np.clip(dist_t / c.arrive_radius_m, 0.15, 1.0))
-        wx, wy = core.grid.sample(pos[:, 0], pos[:, 1])
+        wx, wy = st.wind_at_drone_ms[:, 0], st.wind_at_drone_ms[:, 1]
         vg_max = ground_speed(u1[:, 0], u1[:, 1], wx, wy, self.top_ms)
         speed = np.minimum(speed, np.maximum(0.95 * vg_max, 0.0))
         v_ground = u1 * speed[:, None] + self._repulsion(pos)
@@ -251,5 +279,5 @@ class PlanningExpert:
         a_xy = v_air / self.top_ms
         norm = np.linalg.norm(a_xy, axis=1, keepdims=True)
         a[:, :2] = a_xy / np.maximum(norm, 1.0)
-        a[:, 2] = np.clip(c.climb_gain_per_s * (core.target[:, 2] - pos[:, 2]) / self.climb_ms, -1.0, 1.0)
+        a[:, 2] = np.clip(c.climb_gain_per_s * (st.target_w_m[:, 2] - pos[:, 2]) / self.climb_ms, -1.0, 1.0)
         return a

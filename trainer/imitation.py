@@ -80,7 +80,7 @@ class DaggerLearner:
     def __init__(self, env: Any, alg: Any, cfg: TrainConfig, seed: int = 0) -> None:
         self.env, self.alg, self.cfg = env, alg, cfg
         self.icfg = cfg.imitation
-        self.expert = PlanningExpert(env.core, ExpertConfig(cell_m=self.icfg.expert_cell_m))
+        self.expert = PlanningExpert(env, ExpertConfig(cell_m=self.icfg.expert_cell_m))
         self.n = env.num_envs
         self.rng = np.random.default_rng(seed)
         params = list(alg.actor.parameters()) + list(alg.critic.parameters())

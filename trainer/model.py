@@ -25,11 +25,16 @@ Separate weights keep the value loss from pulling the actor's features (rsl-rl c
 Export: ``as_jit()`` / ``as_onnx()`` return modules holding copies of every layer (the inherited ones would drop
 the convolutional encoder and the trunk). TorchScript keeps an internal (h, c) state of batch 1 with ``reset()``;
 ONNX takes ``obs [1, 87], h_in [1, 1, H], c_in [1, 1, H]`` and returns ``actions, h_out, c_out``.
+
+District side: the edge features need each env's district side in metres; the simulator's observation
+TensorDict carries it as the ``district_m`` group (``sim_server.observation.DISTRICT_KEY``, ``[N, 1]``), outside
+the 87 network inputs. Without it (the exported modules, a bare TensorDict) the side is ``DISTRICT_SIZE_M``.
 """
 
 from __future__ import annotations
 
 import copy
+from typing import Optional
 
 import torch
 import torch.nn as nn
@@ -38,18 +43,21 @@ from rsl_rl.models.rnn_model import RNNModel
 from rsl_rl.modules import RNN, HiddenState
 from tensordict import TensorDict
 
-N_BOXES = 3
-N_VERTICES = 8
-BOX_DIM = N_BOXES * N_VERTICES * 3  # 72
-OBS_DIM = 87
+from protocol.layout import DISTRICT_SIZE_M
+from sim_server.observation import BOX_SCALE_M, BOX_SLICE, DISTRICT_KEY, N_BOX, OBS_DIM, POS_SLICE, VEL_SLICE
 
+N_BOXES = N_BOX
+N_VERTICES = 8
+BOX_DIM = BOX_SLICE.stop - BOX_SLICE.start       # 3 boxes x 8 vertices x 3 coordinates
+assert BOX_DIM == N_BOXES * N_VERTICES * 3
 
 N_BOX_FEATURES = 6
-VEL_START = 75          # sim_server/observation.py: drone ground velocity / 13.4 m/s
-BOX_SCALE_M = 100.0     # sim_server/observation.py: box vertices / 100 m
+VEL_START = VEL_SLICE.start      # drone ground velocity / top airspeed
+POS_START = POS_SLICE.start      # drone x, y / district side
 
 
-def box_geometry(raw: torch.Tensor, box_start: int = 0) -> torch.Tensor:
+def box_geometry(raw: torch.Tensor, box_start: int = 0, n_box: int = N_BOXES, n_vert: int = N_VERTICES,
+                 scale_m: float = BOX_SCALE_M, vel0: int = VEL_START) -> torch.Tensor:
     """(B, 3 x 6) hand-computed obstacle features of the 3 boxes from the RAW observation (B, 87).
 
     Per box (vertices relative to the drone, / 100 m): the nearest point of its footprint q = clamp(0, [min,
@@ -57,7 +65,7 @@ def box_geometry(raw: torch.Tensor, box_start: int = 0) -> torch.Tensor:
     exp(-d / 10 m), exp(-d / 40 m), and the closing speed v . q / d (/ 13.4 m/s). Zero for a missing box.
     Why: the normalised vertex coordinates span +-3 (buildings up to 300 m away), so the few metres that decide
     a collision are a tiny input change; these features make proximity explicit (docs/TRAINING.md)."""
-    n_box, n_vert, scale_m, vel0 = 3, 8, 100.0, 75     # N_BOXES, N_VERTICES, BOX_SCALE_M, VEL_START (TorchScript)
+    # (the layout constants arrive as default arguments: TorchScript cannot read module globals)
     v = raw[:, box_start:box_start + n_box * n_vert * 3].reshape(-1, n_box, n_vert, 3)
     present = (v.abs().sum(dim=(2, 3)) > 0).to(raw.dtype)                       # (B, 3)
     lo, hi = v[..., :2].amin(dim=2), v[..., :2].amax(dim=2)                     # (B, 3, 2)
@@ -71,15 +79,14 @@ def box_geometry(raw: torch.Tensor, box_start: int = 0) -> torch.Tensor:
 
 
 N_EDGE_FEATURES = 8
-POS_START = 78          # sim_server/observation.py: drone x, y / district size
 
 
-def edge_geometry(raw: torch.Tensor, district_m: float = 914.4) -> torch.Tensor:
+def edge_geometry(raw: torch.Tensor, district_m: torch.Tensor, p0: int = POS_START) -> torch.Tensor:
     """(B, 8) proximity of the 4 district edges (leaving the district ends the episode) from the RAW observation:
-    exp(-d / 10 m) and exp(-d / 40 m) of the distance d to the west, east, south and north edge, with the
-    district side taken as ``district_m`` (the observation stores x / L, y / L). Same reason as ``box_geometry``:
-    15 m from the edge is a 0.016 change of the normalised position."""
-    p0 = 78     # POS_START (a literal for TorchScript)
+    exp(-d / 10 m) and exp(-d / 40 m) of the distance d to the west, east, south and north edge, with each row's
+    district side ``district_m`` (B, 1) m (the observation stores x / L, y / L; the env's ``district_m``
+    observation group holds L). Same reason as ``box_geometry``: 15 m from the edge is a 0.016 change of the
+    normalised position."""
     fx, fy = raw[:, p0], raw[:, p0 + 1]
     d = torch.stack([fx, 1.0 - fx, fy, 1.0 - fy], dim=-1).clamp_min(0.0) * district_m
     return torch.cat([torch.exp(-d / 10.0), torch.exp(-d / 40.0)], dim=-1)
@@ -118,6 +125,7 @@ class BoxTrunk(nn.Module):
         layers: list[nn.Module] = []
         self.box_features = box_features
         self.edge_features = edge_features
+        self.default_district_m = float(DISTRICT_SIZE_M)
         in_dim = (obs_dim - BOX_DIM + N_BOXES * conv_channels + (N_BOXES * N_BOX_FEATURES if box_features else 0)
                   + (N_EDGE_FEATURES if edge_features else 0))
         for h in hidden_dims:
@@ -126,10 +134,15 @@ class BoxTrunk(nn.Module):
         self.hidden = nn.Sequential(*layers)
         self.out_dim = in_dim
 
-    def forward(self, x: torch.Tensor, raw: torch.Tensor) -> torch.Tensor:
-        """``x`` the normalised observation, ``raw`` the same before normalisation (for the box geometry)."""
+    def forward(self, x: torch.Tensor, raw: torch.Tensor, district_m: Optional[torch.Tensor] = None) -> torch.Tensor:
+        """``x`` the normalised observation, ``raw`` the same before normalisation (for the box geometry),
+        ``district_m`` ``[..., 1]`` each row's district side in metres (default ``DISTRICT_SIZE_M``)."""
         lead: list[int] = list(x.shape[:-1])
         flat = x.reshape(-1, self.obs_dim)
+        if district_m is None:
+            side = torch.full((flat.shape[0], 1), self.default_district_m, dtype=raw.dtype, device=raw.device)
+        else:
+            side = district_m.reshape(-1, 1).to(raw.dtype)
         s, e = self.box_start, self.box_end
         boxes = flat[:, s:e].reshape(-1, self.n_box_vertices, 3).transpose(1, 2)  # [B, 3 coords, 24 vertices]
         z = self.act_conv1(self.conv1(boxes))  # [B, C, 3 boxes]
@@ -139,7 +152,7 @@ class BoxTrunk(nn.Module):
         if self.box_features:
             parts.append(box_geometry(raw.reshape(-1, self.obs_dim), s))
         if self.edge_features:
-            parts.append(edge_geometry(raw.reshape(-1, self.obs_dim)))
+            parts.append(edge_geometry(raw.reshape(-1, self.obs_dim), side))
         h = self.hidden(torch.cat(parts, dim=-1))
         return h.reshape(lead + [self.out_dim])
 
@@ -188,7 +201,8 @@ class PaperLSTMPolicy(RNNModel):
                    hidden_state: HiddenState = None) -> torch.Tensor:
         """Concat + normalise the groups, run the trunk, then the LSTM (rollout ``[B]`` or update ``[T, n]``)."""
         raw = torch.cat([obs[g] for g in self.obs_groups], dim=-1)
-        x = self.trunk(self.obs_normalizer(raw), raw)
+        side = obs[DISTRICT_KEY] if DISTRICT_KEY in obs.keys() else None
+        x = self.trunk(self.obs_normalizer(raw), raw, side)
         return self.rnn(x, masks, hidden_state).squeeze(0)
 
     def as_jit(self) -> nn.Module:

@@ -29,25 +29,31 @@ from typing import Any
 
 import torch
 
-from sim_server.observation import BOX_SCALE_M, DRIFT_SLICE, N_BOX, POS_SLICE
+from sim_server.observation import BOX_SCALE_M, BOX_SLICE, DISTRICT_KEY, DRIFT_SLICE, N_BOX, POS_SLICE
 from trainer.config import ShieldConfig
 
 POS_START, DRIFT_START = POS_SLICE.start, DRIFT_SLICE.start
 N_BOXES, N_VERTICES = N_BOX, 8
 
 
-def box_rects_w(raw: torch.Tensor, district_m: float) -> tuple[torch.Tensor, torch.Tensor]:
-    """The 3 perceived boxes' footprints in the district frame from the RAW observation (N, 87):
-    rects (N, 3, 4) = (x_min, y_min, x_max, y_max) m, and present (N, 3)."""
+def _side(district_m: torch.Tensor | float, raw: torch.Tensor) -> torch.Tensor:
+    """Each row's district side as an (N, 1) tensor of ``raw``'s dtype (a float: the same for every row)."""
+    side = torch.as_tensor(district_m, dtype=raw.dtype)
+    return side.reshape(-1, 1).expand(raw.shape[0], 1) if side.numel() == 1 else side.reshape(raw.shape[0], 1)
+
+
+def box_rects_w(raw: torch.Tensor, district_m: torch.Tensor | float) -> tuple[torch.Tensor, torch.Tensor]:
+    """The 3 perceived boxes' footprints in the district frame from the RAW observation (N, 87) and each env's
+    district side ``district_m`` (N, 1) m: rects (N, 3, 4) = (x_min, y_min, x_max, y_max) m, and present (N, 3)."""
     n = raw.shape[0]
-    v = raw[:, :N_BOXES * N_VERTICES * 3].reshape(n, N_BOXES, N_VERTICES, 3)
+    v = raw[:, BOX_SLICE].reshape(n, N_BOXES, N_VERTICES, 3)
     ok = v.abs().sum(dim=(2, 3)) > 0
-    pos = raw[:, POS_START:POS_START + 2].unsqueeze(1) * district_m                 # (N, 1, 2)
+    pos = (raw[:, POS_START:POS_START + 2] * _side(district_m, raw)).unsqueeze(1)   # (N, 1, 2)
     lo, hi = v[..., :2].amin(dim=2) * BOX_SCALE_M + pos, v[..., :2].amax(dim=2) * BOX_SCALE_M + pos
     return torch.cat([lo, hi], dim=-1), ok
 
 
-def obstacle_directions(raw: torch.Tensor, district_m: float, rects_w: torch.Tensor | None = None,
+def obstacle_directions(raw: torch.Tensor, district_m: torch.Tensor | float, rects_w: torch.Tensor | None = None,
                         rects_ok: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """Unit directions u (N, K, 2) drone -> obstacle, distances d (N, K) m and a present mask (N, K) for the
     footprints ``rects_w`` (N, M, 4) (default: the 3 perceived boxes; nearest point of each) followed by the W,
@@ -55,12 +61,14 @@ def obstacle_directions(raw: torch.Tensor, district_m: float, rects_w: torch.Ten
     n = raw.shape[0]
     if rects_w is None or rects_ok is None:
         rects_w, rects_ok = box_rects_w(raw, district_m)
-    pos = raw[:, POS_START:POS_START + 2] * district_m                               # (N, 2)
+    side = _side(district_m, raw)                                                   # (N, 1)
+    pos = raw[:, POS_START:POS_START + 2] * side                                     # (N, 2)
     p = pos.unsqueeze(1)
     q = torch.minimum(torch.maximum(p, rects_w[..., :2]), rects_w[..., 2:]) - p      # drone -> nearest point
     d_box = torch.sqrt((q * q).sum(dim=-1))
     u_box = q / d_box.clamp_min(1e-6).unsqueeze(-1)
-    d_edge = torch.stack([pos[:, 0], district_m - pos[:, 0], pos[:, 1], district_m - pos[:, 1]], dim=-1)
+    L = side[:, 0]
+    d_edge = torch.stack([pos[:, 0], L - pos[:, 0], pos[:, 1], L - pos[:, 1]], dim=-1)
     u_edge = torch.tensor([[-1.0, 0.0], [1.0, 0.0], [0.0, -1.0], [0.0, 1.0]], dtype=raw.dtype).expand(n, 4, 2)
     u = torch.cat([u_box, u_edge], dim=1)
     d = torch.cat([d_box, d_edge], dim=1)
@@ -74,13 +82,15 @@ def clip_actions(actions: torch.Tensor) -> torch.Tensor:
     return torch.cat([a[:, :2] / torch.clamp(a[:, :2].norm(dim=-1, keepdim=True), min=1.0), a[:, 2:]], dim=-1)
 
 
-def shield_actions(raw: torch.Tensor, actions: torch.Tensor, cfg: ShieldConfig, rects_w: torch.Tensor | None = None,
-                   rects_ok: torch.Tensor | None = None) -> torch.Tensor:
+def shield_actions(raw: torch.Tensor, actions: torch.Tensor, cfg: ShieldConfig, *,
+                   district_m: torch.Tensor | float, top_airspeed_ms: float,
+                   rects_w: torch.Tensor | None = None, rects_ok: torch.Tensor | None = None) -> torch.Tensor:
     """The filtered actions (N, 3) for RAW observations (N, 87) and policy actions (N, 3) (module docstring);
+    ``district_m`` (N, 1) each env's district side, ``top_airspeed_ms`` the drone's (``DroneConfig``);
     ``rects_w`` / ``rects_ok`` (N, M, 4) / (N, M): the footprints to respect (default: the 3 perceived boxes)."""
     a = clip_actions(actions)
-    u, d, ok = obstacle_directions(raw.to(a.dtype), cfg.district_m, rects_w, rects_ok)
-    top = cfg.top_airspeed_ms
+    u, d, ok = obstacle_directions(raw.to(a.dtype), district_m, rects_w, rects_ok)
+    top = float(top_airspeed_ms)
     v_des = a[:, :2] * top
     wind = raw[:, DRIFT_START:DRIFT_START + 2].to(a.dtype) * top
     limit = cfg.gain_per_s * (d - cfg.margin_m)                                     # (N, K) m/s
@@ -105,7 +115,7 @@ class FootprintMemory:
         self.ok = torch.zeros(num_envs, steps * N_BOXES, dtype=torch.bool)
         self._slot = 0
 
-    def add(self, raw: torch.Tensor, district_m: float) -> None:
+    def add(self, raw: torch.Tensor, district_m: torch.Tensor | float) -> None:
         r, ok = box_rects_w(raw, district_m)
         j = slice(self._slot * N_BOXES, (self._slot + 1) * N_BOXES)
         self.rects[:, j], self.ok[:, j] = r, ok
@@ -114,9 +124,9 @@ class FootprintMemory:
     def clear(self, env_ids: torch.Tensor) -> None:
         self.ok[env_ids] = False
 
-    def nearest(self, raw: torch.Tensor, district_m: float) -> tuple[torch.Tensor, torch.Tensor]:
+    def nearest(self, raw: torch.Tensor, district_m: torch.Tensor | float) -> tuple[torch.Tensor, torch.Tensor]:
         """(N, keep, 4) rects and (N, keep) mask: the nearest distinct remembered footprints."""
-        pos = (raw[:, POS_START:POS_START + 2] * district_m).unsqueeze(1)
+        pos = (raw[:, POS_START:POS_START + 2] * _side(district_m, raw)).unsqueeze(1)
         q = torch.minimum(torch.maximum(pos, self.rects[..., :2]), self.rects[..., 2:]) - pos
         d = torch.where(self.ok, (q * q).sum(dim=-1), torch.full_like(q[..., 0], float("inf")))
         d_sorted, order = torch.sort(d, dim=1)
@@ -138,15 +148,19 @@ class ShieldedEnv:
     def __init__(self, env: Any, cfg: ShieldConfig) -> None:
         self._env = env
         self.shield_cfg = cfg
+        self.top_airspeed_ms = float(env.cfg.drone.top_airspeed_ms)
         self.memory = FootprintMemory(env.num_envs, cfg.memory_steps, cfg.memory_keep)
-        self._last = env.get_observations()["policy"]
+        self._keep(env.get_observations())
 
     def __getattr__(self, name: str) -> Any:
         return getattr(self._env, name)
 
+    def _keep(self, obs: Any) -> None:
+        self._last, self._side = obs["policy"], obs[DISTRICT_KEY]
+
     def get_observations(self) -> Any:
         obs = self._env.get_observations()
-        self._last = obs["policy"]
+        self._keep(obs)
         return obs
 
     def set_task(self, task: Any) -> Any:
@@ -157,10 +171,11 @@ class ShieldedEnv:
 
     def step(self, actions: torch.Tensor) -> Any:
         cfg = self.shield_cfg
-        self.memory.add(self._last, cfg.district_m)
-        rects, ok = self.memory.nearest(self._last, cfg.district_m)
-        out = self._env.step(shield_actions(self._last, actions, cfg, rects, ok))
-        self._last = out[0]["policy"]
+        self.memory.add(self._last, self._side)
+        rects, ok = self.memory.nearest(self._last, self._side)
+        out = self._env.step(shield_actions(self._last, actions, cfg, district_m=self._side,
+                                            top_airspeed_ms=self.top_airspeed_ms, rects_w=rects, rects_ok=ok))
+        self._keep(out[0])
         done = torch.nonzero(out[2] > 0).reshape(-1)
         if done.numel():
             self.memory.clear(done)

@@ -73,13 +73,19 @@ def test_unroll_matches_rollout_mode() -> None:
     assert torch.allclose(torch.stack(step_out), un, atol=1e-5)
 
 
-def test_expert_flies_still_air_episodes() -> None:
+@pytest.mark.parametrize("workers", [1, 2])
+def test_expert_flies_still_air_episodes(workers: int) -> None:
+    """The planner reads the privileged view, the same in-process and across 2 worker processes."""
+    import dataclasses
+
     from trainer.curriculum import PhaseTask
     from trainer.envs import make_env, make_sim_config
 
-    env = make_env(make_sim_config(4, 3, PhaseTask("none", False, False, (1.3, 20.0)), "none",
-                                   layout_seed0=10 ** 9, n_layouts=4))
-    ex = PlanningExpert(env.core, ExpertConfig())
+    cfg = make_sim_config(4, 3, PhaseTask("none", False, False, (1.3, 20.0)), "none",
+                          layout_seed0=10 ** 9, n_layouts=4)
+    env = make_env(dataclasses.replace(cfg, workers=workers))
+    assert (env.core is None) == (workers > 1)
+    ex = PlanningExpert(env, ExpertConfig())
     outcome = [None] * 4
     for _ in range(900):
         _, _, dones, extras = env.step(torch.as_tensor(ex.actions()))
@@ -93,9 +99,9 @@ def test_expert_flies_still_air_episodes() -> None:
     assert outcome.count("success") >= 3, outcome
 
 
-def test_expert_needs_in_process_core() -> None:
-    with pytest.raises(ValueError, match="workers=1"):
-        PlanningExpert(None)
+def test_expert_needs_the_privileged_view() -> None:
+    with pytest.raises(TypeError, match="privileged"):
+        PlanningExpert(object())
 
 
 def test_dagger_then_ppo_resumes(tmp_path: Path) -> None:

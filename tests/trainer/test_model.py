@@ -175,6 +175,10 @@ def test_edge_geometry_hand_computed() -> None:
     south and north 457.2 m."""
     raw = torch.zeros(1, OBS_DIM)
     raw[0, 78], raw[0, 79] = 10.0 / 914.4, 0.5
-    f = edge_geometry(raw)
+    f = edge_geometry(raw, torch.tensor([[914.4]]))
     d = torch.tensor([10.0, 904.4, 457.2, 457.2])
     assert torch.allclose(f[0], torch.cat([torch.exp(-d / 10), torch.exp(-d / 40)]), atol=1e-5)
+    # a 600 m district: the same normalised x is 6.56 m from the west edge
+    f600 = edge_geometry(raw, torch.tensor([[600.0]]))
+    d600 = torch.tensor([10.0 * 600 / 914.4, 600 - 10.0 * 600 / 914.4, 300.0, 300.0])
+    assert torch.allclose(f600[0], torch.cat([torch.exp(-d600 / 10), torch.exp(-d600 / 40)]), atol=1e-5)

@@ -8,11 +8,17 @@ import pytest
 import torch
 
 from trainer.config import ShieldConfig, TrainConfig
-from trainer.shield import obstacle_directions, shield_actions
+from trainer.shield import obstacle_directions
+from trainer.shield import shield_actions as _shield_actions
 
 L = 914.4
 TOP = 13.4
 ON = ShieldConfig(enabled=True)       # gain 0.5 /s, margin 4 m
+
+
+def shield_actions(raw: torch.Tensor, actions: torch.Tensor, cfg: ShieldConfig) -> torch.Tensor:
+    """The filter in the standard district (side L) with the Mavic's top airspeed."""
+    return _shield_actions(raw, actions, cfg, district_m=L, top_airspeed_ms=TOP)
 
 
 def _obs(box_lo_m: tuple[float, float] | None = None, box_hi_m: tuple[float, float] | None = None,
