@@ -33,7 +33,6 @@ from sim_server.gym_env import DistrictEnv
 from sim_server.observation import POS_SLICE, TARGET_SLICE
 from sim_server.vec_env import DistrictVecEnv
 
-
 NOISE = 0.7
 
 

@@ -116,7 +116,7 @@ class ServerProcess:
             return self.proc.wait(10)
         except subprocess.TimeoutExpired:
             self.proc.kill()
-            raise RuntimeError(f"wind server pid {self.proc.pid} ignored SIGTERM for 10 s")
+            raise RuntimeError(f"wind server pid {self.proc.pid} ignored SIGTERM for 10 s") from None
 
 
 def _draw_fn(seed: int) -> Callable[[int], tuple[Layout, WindCondition]]:

@@ -96,9 +96,10 @@ def main(argv: list[str] | None = None) -> int:
         rows = {}
         for th in threads:
             torch.set_num_threads(th)
-            b1 = _time(lambda: model.predict_normalised(x1, air1), cfg.repeats_b1, cfg.warmup) * 1e3
-            b16 = _time(lambda: model.predict_normalised(x16, air16), cfg.repeats_b16, 1) * 1e3 / 16
-            e2e = _time(lambda: model.predict(lays[:1], winds[:1]), cfg.repeats_b1 // 2, 1) * 1e3
+            m = model                  # the closures below run at once, inside this iteration
+            b1 = _time(lambda m=m: m.predict_normalised(x1, air1), cfg.repeats_b1, cfg.warmup) * 1e3  # noqa: B023
+            b16 = _time(lambda m=m: m.predict_normalised(x16, air16), cfg.repeats_b16, 1) * 1e3 / 16  # noqa: B023
+            e2e = _time(lambda m=m: m.predict(lays[:1], winds[:1]), cfg.repeats_b1 // 2, 1) * 1e3
             rows[str(th)] = {"ms_per_case_b1": b1, "ms_per_case_b16": b16, "ms_end_to_end_b1": e2e}
         torch.set_num_threads(1)
         by_prec[prec] = rows

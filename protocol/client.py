@@ -31,8 +31,18 @@ import zenoh
 from protocol import keys
 from protocol.codec import CodecError, decode, encode
 from protocol.layout import Layout, WindCondition
-from protocol.schemas import (DEFAULT_GRID_N, ErrorCode, ErrorReply, HealthReply, HealthRequest, PrefetchAck,
-                              PrefetchRequest, SolveRequest, WindField, WindFieldReply)
+from protocol.schemas import (
+    DEFAULT_GRID_N,
+    ErrorCode,
+    ErrorReply,
+    HealthReply,
+    HealthRequest,
+    PrefetchAck,
+    PrefetchRequest,
+    SolveRequest,
+    WindField,
+    WindFieldReply,
+)
 
 ENCODING = "application/msgpack;windsar/v1"
 

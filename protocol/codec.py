@@ -19,8 +19,18 @@ import msgpack
 import numpy as np
 
 from protocol.layout import MAX_BUILDINGS, Layout, LayoutError, WindCondition
-from protocol.schemas import (SCHEMA_VERSION, ErrorCode, ErrorReply, HealthReply, HealthRequest, Message,
-                              PrefetchAck, PrefetchRequest, SolveRequest, WindFieldReply)
+from protocol.schemas import (
+    SCHEMA_VERSION,
+    ErrorCode,
+    ErrorReply,
+    HealthReply,
+    HealthRequest,
+    Message,
+    PrefetchAck,
+    PrefetchRequest,
+    SolveRequest,
+    WindFieldReply,
+)
 
 ALLOWED_DTYPES = frozenset({"<f2", "<f4", "<f8", "|u1", "<i4", "<i8"})
 """Array dtypes accepted on the wire (little-endian numeric only)."""

@@ -28,10 +28,9 @@ import math
 
 import cv2
 import numpy as np
-
-from protocol.layout import DISTRICT_SIZE_M
 import pybullet as p
 
+from protocol.layout import DISTRICT_SIZE_M
 from sim_server.config import PerceptionConfig
 from sim_server.district import box_vertices
 

@@ -12,9 +12,7 @@ from typing import Any
 
 import numpy as np
 
-from protocol.layout import DISTRICT_SIZE_M
-
-from protocol.layout import Layout, WindCondition
+from protocol.layout import DISTRICT_SIZE_M, Layout, WindCondition
 from protocol.schemas import WindField
 from sim_server.config import SimConfig, TaskConfig
 from sim_server.district import LayoutProvider, heights_of, sample_start_target

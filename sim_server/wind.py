@@ -23,9 +23,7 @@ from typing import Any, Callable, Sequence
 
 import numpy as np
 
-from protocol.layout import DISTRICT_SIZE_M
-
-from protocol.layout import Layout, WindCondition
+from protocol.layout import DISTRICT_SIZE_M, Layout, WindCondition
 from protocol.schemas import WindField
 
 DrawFn = Callable[[int], tuple[Layout, WindCondition]]
@@ -63,7 +61,7 @@ class WindSource(ABC):
     def field_for(self, layout: Layout, wind: WindCondition) -> WindField | None:
         """The field for one (layout, wind) with speed > 0."""
 
-    def close(self) -> None:
+    def close(self) -> None:  # noqa: B027 - optional hook: the local sources hold nothing
         """Release resources (nothing for the local sources)."""
 
     def describe(self) -> dict[str, Any]:

@@ -31,10 +31,9 @@ from __future__ import annotations
 import math
 
 import numpy as np
-
-from protocol.layout import DISTRICT_SIZE_M
 import pybullet as p
 
+from protocol.layout import DISTRICT_SIZE_M
 from sim_server.config import DroneConfig
 
 _QUADS = [(0, 1, 2, 3), (7, 6, 5, 4), (0, 4, 5, 1), (1, 5, 6, 2), (2, 6, 7, 3), (3, 7, 4, 0)]

@@ -6,8 +6,16 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from protocol.layout import (FT_TO_M, MAX_BUILDINGS, Layout, LayoutError, WindCondition, load_layout_file,
-                             random_layout, rasterize_solid)
+from protocol.layout import (
+    FT_TO_M,
+    MAX_BUILDINGS,
+    Layout,
+    LayoutError,
+    WindCondition,
+    load_layout_file,
+    random_layout,
+    rasterize_solid,
+)
 
 FIXTURES = Path(__file__).parent / "fixtures"
 

@@ -30,9 +30,7 @@ import sys
 import time
 from collections import Counter
 from pathlib import Path
-from typing import Any
-
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 

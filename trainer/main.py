@@ -10,7 +10,8 @@ import sys
 from pathlib import Path
 
 from trainer.runner import LATEST
-from trainer.train import main as train_main, parse_args
+from trainer.train import main as train_main
+from trainer.train import parse_args
 
 
 def main(argv: list[str] | None = None) -> int:

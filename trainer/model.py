@@ -38,13 +38,20 @@ from typing import Optional
 
 import torch
 import torch.nn as nn
-from rsl_rl.models.mlp_model import MLPModel
 from rsl_rl.models.rnn_model import RNNModel
 from rsl_rl.modules import RNN, HiddenState
 from tensordict import TensorDict
 
 from protocol.layout import DISTRICT_SIZE_M
-from sim_server.observation import BOX_SCALE_M, BOX_SLICE, DISTRICT_KEY, N_BOX, OBS_DIM, POS_SLICE, VEL_SLICE
+from sim_server.observation import (
+    BOX_SCALE_M,
+    BOX_SLICE,
+    DISTRICT_KEY,
+    N_BOX,
+    OBS_DIM,  # noqa: F401 - re-exported for the model's users
+    POS_SLICE,
+    VEL_SLICE,
+)
 
 N_BOXES = N_BOX
 N_VERTICES = 8

@@ -177,7 +177,6 @@ class CurriculumRunner(OnPolicyRunner):
                     group["lr"] = lr
                 wait0 = self.wind_wait_s()
                 self.outcomes.reset()
-                t0 = time.time()
                 obs, collect_s, learn_s, loss = self._iterate(obs, it)
                 wait_s = self.wind_wait_s() - wait0
                 self.current_learning_iteration = it + 1

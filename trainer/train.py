@@ -290,7 +290,7 @@ def run(args: argparse.Namespace) -> int:
                         runner.save(str(run_dir / INITIAL))    # the untrained policy, for the before/after check
                     start_phase = runner.curriculum.phase
 
-                    def should_stop() -> bool:
+                    def should_stop(runner: CurriculumRunner = runner, start_phase: int = start_phase) -> bool:
                         if deadline is not None and time.monotonic() > deadline:
                             return True
                         if args.stop_at_phase is not None and runner.curriculum.phase >= args.stop_at_phase:

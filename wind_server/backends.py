@@ -72,7 +72,7 @@ class AnalyticBackend:
     def __init__(self) -> None:
         try:
             mod = importlib.import_module("wind_server.baselines.analytic")
-            self._fn = getattr(mod, "analytic_field")
+            self._fn = mod.analytic_field
         except (ImportError, AttributeError) as e:
             raise BackendUnavailable(f"--model analytic needs wind_server.baselines.analytic.analytic_field "
                                      f"(not available: {e}); use --model uniform until it lands") from None
@@ -94,7 +94,7 @@ class SurrogateBackend:
     def __init__(self, checkpoint: str | Path, precision: str = "auto") -> None:
         try:
             mod = importlib.import_module("wind_server.surrogate.inference")
-            surrogate_cls = getattr(mod, "Surrogate")
+            surrogate_cls = mod.Surrogate
         except (ImportError, AttributeError) as e:
             raise BackendUnavailable(f"--model surrogate needs wind_server.surrogate.inference.Surrogate "
                                      f"(not available: {e}); use --model analytic or uniform") from None

@@ -30,8 +30,17 @@ import zenoh
 
 from protocol import keys
 from protocol.layout import Layout, WindCondition
-from protocol.schemas import (ErrorCode, ErrorReply, HealthReply, HealthRequest, PrefetchAck, PrefetchRequest,
-                              SolveRequest, WindField, WindFieldReply)
+from protocol.schemas import (
+    ErrorCode,
+    ErrorReply,
+    HealthReply,
+    HealthRequest,
+    PrefetchAck,
+    PrefetchRequest,
+    SolveRequest,
+    WindField,
+    WindFieldReply,
+)
 from protocol.server import Deferred, QueryableServer
 from wind_server.backends import Backend
 

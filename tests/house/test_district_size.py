@@ -14,9 +14,9 @@ from protocol.layout import random_layout
 from sim_server.config import SimConfig, TaskConfig
 from sim_server.observation import DISTRICT_KEY
 from sim_server.vec_env import DistrictVecEnv
+from trainer.config import ShieldConfig
 from trainer.model import edge_geometry
 from trainer.shield import ShieldedEnv, obstacle_directions
-from trainer.config import ShieldConfig
 
 
 @pytest.mark.parametrize("side_m", [600.0, 1500.0])

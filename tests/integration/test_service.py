@@ -10,10 +10,10 @@ import pytest
 from protocol import keys
 from protocol.client import WindServerError, WindUnavailableError
 from protocol.codec import decode, encode
-from protocol.layout import WindCondition, rasterize_solid, random_layout
+from protocol.layout import WindCondition, random_layout, rasterize_solid
 from protocol.schemas import ErrorCode, ErrorReply, SolveRequest
-from wind_server.backends import EmulatedBackend
 from tests.integration.helpers import make_client, start_replica
+from wind_server.backends import EmulatedBackend
 
 LAY = random_layout(5, n_buildings=12)
 WIND = WindCondition(0.0, 5.0)

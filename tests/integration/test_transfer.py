@@ -9,15 +9,16 @@ import pytest
 from protocol.client import WindUnavailableError
 from protocol.layout import rasterize_solid
 from protocol.transfer import PrefetchTransfer, SequentialTransfer, TransferConfig
-from wind_server.backends import EmulatedBackend
 from tests.integration.helpers import draw_for, make_client, start_replica
+from wind_server.backends import EmulatedBackend
 
 N_ENVS = 4
 
 
 def _check(episodes, env_ids):
     """Each returned field is the uniform field of the returned wind (so no env got another env's field)."""
-    for env, (lay, w, f) in zip(env_ids, episodes):
+    assert len(env_ids) == len(episodes)
+    for lay, w, f in episodes:
         air = rasterize_solid(lay, f.n) == 0
         exp = w.velocity_ms()
         assert f.wind == w

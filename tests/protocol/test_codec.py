@@ -9,8 +9,18 @@ import pytest
 
 from protocol.codec import DEFAULT_LIMITS, CodecError, CodecLimits, decode, encode
 from protocol.layout import MAX_BUILDINGS, Layout, WindCondition
-from protocol.schemas import (SCHEMA_VERSION, ErrorCode, ErrorReply, HealthReply, HealthRequest, PrefetchAck,
-                              PrefetchRequest, SolveRequest, WindField, WindFieldReply)
+from protocol.schemas import (
+    SCHEMA_VERSION,
+    ErrorCode,
+    ErrorReply,
+    HealthReply,
+    HealthRequest,
+    PrefetchAck,
+    PrefetchRequest,
+    SolveRequest,
+    WindField,
+    WindFieldReply,
+)
 
 LAYOUT = Layout(np.array([[10.0, 20.0, 50.0, 60.0], [100.0, 100.0, 150.5, 170.0]]), np.array([70.0, 90.0]))
 WIND = WindCondition(30.0, 9.0)

@@ -44,7 +44,7 @@ def test_timeout_autoreset_and_logs():
     env = DistrictVecEnv(cfg)
     try:
         assert env.max_episode_length == 10
-        for k in range(10):
+        for _ in range(10):
             obs, rew, dones, extras = env.step(torch.zeros(3, 3))      # hover
         assert bool(dones.all()) and bool(extras["time_outs"].all())
         log = extras["log"]

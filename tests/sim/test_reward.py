@@ -9,8 +9,10 @@ from sim_server.config import RewardConfig, SimConfig, TaskConfig
 from sim_server.core import DistrictCore
 from sim_server.reward import reward_terms
 
+DEFAULT_REWARD = RewardConfig()
 
-def _terms(cfg=RewardConfig(), **kw):
+
+def _terms(cfg=DEFAULT_REWARD, **kw):
     n = 1
     base = dict(dis_prev=np.array([500.0]), dis_now=np.array([497.0]), dis0=np.array([800.0]),
                 reached=np.zeros(n, bool), crashed=np.zeros(n, bool), timeout=np.zeros(n, bool),

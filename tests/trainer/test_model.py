@@ -10,7 +10,7 @@ import torch
 from tensordict import TensorDict
 
 from trainer.config import TrainConfig
-from trainer.model import N_BOX_FEATURES, N_EDGE_FEATURES, box_geometry, edge_geometry, OBS_DIM, PaperLSTMPolicy
+from trainer.model import N_BOX_FEATURES, N_EDGE_FEATURES, OBS_DIM, PaperLSTMPolicy, box_geometry, edge_geometry
 
 torch.set_num_threads(1)
 H = TrainConfig().model.rnn_hidden_dim

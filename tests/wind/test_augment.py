@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from protocol.layout import Layout, WindCondition, random_layout
+from protocol.layout import WindCondition, random_layout
 from wind_server.data import augment as A
 from wind_server.data.dataset import COS_CH, SIN_CH
 from wind_server.geometry import input_channels, solid_mask

@@ -36,7 +36,7 @@ def _parse_seeds(text: str) -> list[int]:
         else:
             seeds = [int(v) for v in text.split(",") if v]
     except ValueError:
-        raise argparse.ArgumentTypeError(f"--seeds: expected A:B (half-open) or a comma list, got {text!r}")
+        raise argparse.ArgumentTypeError(f"--seeds: expected A:B (half-open) or a comma list, got {text!r}") from None
     if not seeds:
         raise argparse.ArgumentTypeError(f"--seeds: {text!r} selects no seed")
     return seeds

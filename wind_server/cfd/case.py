@@ -20,7 +20,7 @@ from . import dicts
 from .boundary import classify_sides, initial_fields
 from .config import CfdConfig
 from .foam_io import count_time_steps, final_residuals, latest_time, read_internal_field, time_dirs
-from .mesh import block_mesh_dict, margin_grading, map_centres, solid_mask, topo_set_dict
+from .mesh import block_mesh_dict, map_centres, margin_grading, solid_mask, topo_set_dict
 from .runner import CfdError, check_openfoam, run_tool
 
 SOLVER_NAME = "OpenFOAM v1912 pimpleFoam URANS time-mean, kEpsilon"

@@ -72,7 +72,8 @@ def run_tool(args: list[str], case: Path, log_name: str, timeout_s: float = 3600
             proc = subprocess.Popen(args, cwd=case, env=foam_env(case), stdout=fh, stderr=subprocess.STDOUT,
                                     stdin=subprocess.DEVNULL)
         except FileNotFoundError:
-            raise OpenFoamMissingError(f"{args[0]}: not found. Install OpenFOAM with `apt-get install -y openfoam`.")
+            raise OpenFoamMissingError(
+                f"{args[0]}: not found. Install OpenFOAM with `apt-get install -y openfoam`.") from None
         try:
             while True:
                 pid, status, ru = os.wait4(proc.pid, os.WNOHANG)

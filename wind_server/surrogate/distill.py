@@ -28,8 +28,14 @@ import numpy as np
 import torch
 
 from protocol.layout import Layout, WindCondition, random_layout
-from wind_server.data.augment import N_SYMMETRIES, inverse_symmetry, transform_layout, transform_scalar, \
-    transform_vector, transform_wind
+from wind_server.data.augment import (
+    N_SYMMETRIES,
+    inverse_symmetry,
+    transform_layout,
+    transform_scalar,
+    transform_vector,
+    transform_wind,
+)
 from wind_server.data.cases import Case, layout_key
 from wind_server.geometry import solid_mask
 from wind_server.surrogate.inference import DEFAULT_CHECKPOINT, Surrogate

@@ -21,8 +21,14 @@ import torch
 
 from protocol.layout import Layout, WindCondition
 from protocol.schemas import WindField
-from wind_server.data.augment import (canonical_symmetry, inverse_symmetry, transform_layout, transform_scalar,
-                                     transform_vector, transform_wind)
+from wind_server.data.augment import (
+    canonical_symmetry,
+    inverse_symmetry,
+    transform_layout,
+    transform_scalar,
+    transform_vector,
+    transform_wind,
+)
 from wind_server.geometry import check_channels, input_channels, solid_mask
 from wind_server.surrogate.model import ModelConfig, SurrogateNet
 
