@@ -9,7 +9,7 @@ WIND_MODEL ?= surrogate
 TRAIN_ARGS ?=
 EVAL_ARGS ?= --episodes 200 --seed 7 --wind surrogate --out results/eval --plots 10
 
-.PHONY: setup system-deps up up-quick down test test-all bench bench-quick eval clean-run help
+.PHONY: setup system-deps up up-quick down test test-all lint bench bench-quick eval clean-run help
 
 help:  ## list targets
 	@grep -E '^[a-z-]+:.*##' $(MAKEFILE_LIST) | sed 's/:.*##/\t/'
@@ -34,6 +34,10 @@ down:  ## stop any service `make up` left running
 
 test: setup  ## the test suite (unit + integration over real zenoh; slow tests excluded); a few minutes
 	$(PY) -m pytest -m "not slow" -q
+
+lint: setup  ## ruff (pyflakes, bugbear, import order) and mypy over the packages; both must be clean
+	$(PY) -m ruff check .
+	$(PY) -m mypy
 
 test-all: setup  ## every test, slow ones included
 	$(PY) -m pytest -q

@@ -167,15 +167,15 @@ class PendingReply:
                 return msg
             # Not dropped from the live set: a slow replica is still alive, and a dead one leaves through its
             # liveliness DELETE (~10 ms); within this request `tried` keeps the retry off the same replica.
-            msg = (f"no reply to {type(self.request).__name__} {self.request.request_id!r} from replica(s) "
+            why = (f"no reply to {type(self.request).__name__} {self.request.request_id!r} from replica(s) "
                    f"{self.tried} within {self.timeout_s} s each")
             if self.pinned or len(self.tried) >= self.client.cfg.max_attempts:
-                raise WindUnavailableError(f"{msg}; is `python -m wind_server serve` running and reachable "
+                raise WindUnavailableError(f"{why}; is `python -m wind_server serve` running and reachable "
                                            "(see WINDSAR_ZENOH_CONNECT)?")
             try:
                 self._send(None)
             except WindUnavailableError as e:
-                raise WindUnavailableError(f"{msg}, and no other replica to retry on ({e})") from None
+                raise WindUnavailableError(f"{why}, and no other replica to retry on ({e})") from None
 
 
 class WindClient:
@@ -252,8 +252,8 @@ class WindClient:
 
     def solve_request(self, layout: Layout, wind: WindCondition, model: str = "surrogate", include_p: bool = False,
                       n: int = DEFAULT_GRID_N, env_slot: int = 0, epoch: int = 0) -> SolveRequest:
-        return SolveRequest(self.new_request_id(), self.client_id, env_slot, epoch, layout, wind, model,
-                            include_p, n)
+        return SolveRequest(request_id=self.new_request_id(), client_id=self.client_id, env_slot=env_slot,
+                            epoch=epoch, layout=layout, wind=wind, model=model, include_p=include_p, n=n)
 
     def solve(self, layout: Layout, wind: WindCondition, model: str = "surrogate", timeout_s: float | None = None,
               include_p: bool = False, n: int = DEFAULT_GRID_N, env_slot: int = 0, epoch: int = 0) -> WindField:
@@ -270,12 +270,14 @@ class WindClient:
                 for i, (lay, w) in enumerate(items)]
         return [p.result().to_field(w) for p, (_, w) in zip(pend, items)]  # type: ignore[union-attr]
 
-    def prefetch(self, replica_id: str, env_slot: int, epoch: int, collect_epoch: int, layout: Layout,
+    def prefetch(self, replica_id: str, *, env_slot: int, epoch: int, collect_epoch: int, layout: Layout,
                  wind: WindCondition, model: str = "surrogate", include_p: bool = False, n: int = DEFAULT_GRID_N,
                  timeout_s: float | None = None) -> PendingReply:
-        """Send the parallel exchange (store ``epoch``'s layout, hand back ``collect_epoch``'s field) to one replica."""
-        req = PrefetchRequest(self.new_request_id(), self.client_id, env_slot, epoch, collect_epoch, layout, wind,
-                              model, include_p, n)
+        """Send the parallel exchange (store ``epoch``'s layout, hand back ``collect_epoch``'s field, -1 for none)
+        to one replica."""
+        req = PrefetchRequest(request_id=self.new_request_id(), client_id=self.client_id, env_slot=env_slot,
+                              epoch=epoch, collect_epoch=collect_epoch, layout=layout, wind=wind, model=model,
+                              include_p=include_p, n=n)
         return self.submit(req, replica_id=replica_id, timeout_s=timeout_s)
 
     def health(self, timeout_s: float = 2.0) -> list[HealthReply]:

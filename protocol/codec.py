@@ -76,7 +76,7 @@ def _arr(a: np.ndarray) -> dict[str, Any]:
         a = a.astype(a.dtype.newbyteorder("<"))
         if a.dtype.str not in ALLOWED_DTYPES:
             raise TypeError(f"encode: dtype {a.dtype} is not in the wire whitelist {sorted(ALLOWED_DTYPES)}")
-    return {"shape": list(a.shape), "dtype": a.dtype.str, "data": memoryview(a).cast("B")}
+    return {"shape": list(a.shape), "dtype": a.dtype.str, "data": a.data.cast("B")}
 
 
 def _wind(w: WindCondition) -> dict[str, float]:
@@ -135,7 +135,7 @@ class _Reader:
             raise self.fail(f"field {key!r} missing")
         return self.d[key]
 
-    def str(self, key: str, max_len: int | None = None, optional: bool = False, default: str = "") -> str:
+    def text(self, key: str, max_len: int | None = None, optional: bool = False, default: str = "") -> str:
         v = self._raw(key, optional)
         if v is None and optional:
             return default
@@ -145,7 +145,7 @@ class _Reader:
             raise self.fail(f"field {key!r} longer than {max_len or self.lim.max_str_len}", ErrorCode.TOO_LARGE)
         return v
 
-    def int(self, key: str, lo: int, hi: int) -> int:
+    def integer(self, key: str, lo: int, hi: int) -> int:
         v = self._raw(key, False)
         if isinstance(v, bool) or not isinstance(v, int):
             raise self.fail(f"field {key!r} must be an integer, got {type(v).__name__}")
@@ -154,7 +154,7 @@ class _Reader:
                             ErrorCode.TOO_LARGE if v > hi else ErrorCode.BAD_MESSAGE)
         return v
 
-    def float(self, key: str, finite: bool = True) -> float:
+    def number(self, key: str, finite: bool = True) -> float:
         v = self._raw(key, False)
         if isinstance(v, bool) or not isinstance(v, (int, float)):
             raise self.fail(f"field {key!r} must be a number, got {type(v).__name__}")
@@ -162,7 +162,7 @@ class _Reader:
             raise self.fail(f"field {key!r} must be finite, got {v}")
         return float(v)
 
-    def bool(self, key: str) -> bool:
+    def flag(self, key: str) -> bool:
         v = self._raw(key, False)
         if not isinstance(v, bool):
             raise self.fail(f"field {key!r} must be a boolean, got {type(v).__name__}")
@@ -197,6 +197,13 @@ class _Reader:
             raise self.fail(f"field {key!r} must be ({n}, {n}) float32, got {a.shape} {a.dtype}")
         return a
 
+    def grid2d(self, key: str, n: int) -> np.ndarray:
+        """A required (n, n) float32 field."""
+        a = self.field2d(key, n)
+        if a is None:
+            raise self.fail(f"field {key!r} must be an array map, got nil")
+        return a
+
     def layout(self) -> Layout:
         v = self._raw("layout", False)
         if not isinstance(v, dict):
@@ -228,49 +235,49 @@ def _check_depth(obj: Any, limit: int) -> bool:
 
 
 def _request(r: _Reader, prefetch: bool) -> SolveRequest | PrefetchRequest:
-    common = dict(request_id=r.str("request_id"), client_id=r.str("client_id"),
-                  env_slot=r.int("env_slot", 0, 2**31 - 1), epoch=r.int("epoch", 0, 2**62),
-                  model=r.str("model", 64), include_p=r.bool("include_p"), n=r.int("n", 1, r.lim.max_grid_n))
+    common: dict[str, Any] = dict(request_id=r.text("request_id"), client_id=r.text("client_id"),
+                  env_slot=r.integer("env_slot", 0, 2**31 - 1), epoch=r.integer("epoch", 0, 2**62),
+                  model=r.text("model", 64), include_p=r.flag("include_p"), n=r.integer("n", 1, r.lim.max_grid_n))
     lay, wind = r.layout(), r.wind()
     if prefetch:
-        return PrefetchRequest(collect_epoch=r.int("collect_epoch", -1, 2**62), layout=lay, wind=wind, **common)
+        return PrefetchRequest(collect_epoch=r.integer("collect_epoch", -1, 2**62), layout=lay, wind=wind, **common)
     return SolveRequest(layout=lay, wind=wind, **common)
 
 
 def _field(r: _Reader) -> WindFieldReply:
-    n = r.int("n", 1, r.lim.max_grid_n)
-    return WindFieldReply(request_id=r.str("request_id"), env_slot=r.int("env_slot", 0, 2**31 - 1),
-                          epoch=r.int("epoch", 0, 2**62), n=n, dx_m=r.float("dx_m"), ux=r.field2d("ux", n),
-                          uy=r.field2d("uy", n), p=r.field2d("p", n, optional=True), model=r.str("model", 64),
-                          compute_ms=r.float("compute_ms"), replica_id=r.str("replica_id"))
+    n = r.integer("n", 1, r.lim.max_grid_n)
+    return WindFieldReply(request_id=r.text("request_id"), env_slot=r.integer("env_slot", 0, 2**31 - 1),
+                          epoch=r.integer("epoch", 0, 2**62), n=n, dx_m=r.number("dx_m"), ux=r.grid2d("ux", n),
+                          uy=r.grid2d("uy", n), p=r.field2d("p", n, optional=True), model=r.text("model", 64),
+                          compute_ms=r.number("compute_ms"), replica_id=r.text("replica_id"))
 
 
 def _error(r: _Reader) -> ErrorReply:
-    code = r.str("code", 64)
+    code = r.text("code", 64)
     try:
         ec = ErrorCode(code)
     except ValueError:
         raise r.fail(f"error code {code!r} unknown; known: {[c.value for c in ErrorCode]}") from None
-    return ErrorReply(code=ec, message=r.str("message", r.lim.max_message_len), request_id=r.str("request_id"),
-                      replica_id=r.str("replica_id"))
+    return ErrorReply(code=ec, message=r.text("message", r.lim.max_message_len), request_id=r.text("request_id"),
+                      replica_id=r.text("replica_id"))
 
 
 def _health(r: _Reader) -> HealthReply:
     big = 2**62
-    return HealthReply(replica_id=r.str("replica_id"), model=r.str("model", 64), uptime_s=r.float("uptime_s"),
-                       requests=r.int("requests", 0, big), errors=r.int("errors", 0, big),
-                       batches=r.int("batches", 0, big), max_batch=r.int("max_batch", 0, big),
-                       slots=r.int("slots", 0, big), request_id=r.str("request_id"))
+    return HealthReply(replica_id=r.text("replica_id"), model=r.text("model", 64), uptime_s=r.number("uptime_s"),
+                       requests=r.integer("requests", 0, big), errors=r.integer("errors", 0, big),
+                       batches=r.integer("batches", 0, big), max_batch=r.integer("max_batch", 0, big),
+                       slots=r.integer("slots", 0, big), request_id=r.text("request_id"))
 
 
 _DECODERS: dict[str, Callable[[_Reader], Message]] = {
     "solve": lambda r: _request(r, prefetch=False),
     "prefetch": lambda r: _request(r, prefetch=True),
     "field": _field,
-    "ack": lambda r: PrefetchAck(request_id=r.str("request_id"), env_slot=r.int("env_slot", 0, 2**31 - 1),
-                                 epoch=r.int("epoch", 0, 2**62), replica_id=r.str("replica_id")),
+    "ack": lambda r: PrefetchAck(request_id=r.text("request_id"), env_slot=r.integer("env_slot", 0, 2**31 - 1),
+                                 epoch=r.integer("epoch", 0, 2**62), replica_id=r.text("replica_id")),
     "error": _error,
-    "health?": lambda r: HealthRequest(request_id=r.str("request_id")),
+    "health?": lambda r: HealthRequest(request_id=r.text("request_id")),
     "health": _health,
 }
 

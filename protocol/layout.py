@@ -125,9 +125,11 @@ class Layout:
     def __eq__(self, other: object) -> bool:
         if not isinstance(other, Layout):
             return NotImplemented
-        if (self.heights_m is None) != (other.heights_m is None):
-            return False
-        same_h = self.heights_m is None or np.array_equal(self.heights_m, other.heights_m)
+        h_self, h_other = self.heights_m, other.heights_m
+        if h_self is None or h_other is None:
+            same_h = h_self is None and h_other is None
+        else:
+            same_h = np.array_equal(h_self, h_other)
         return (self.district_size_m == other.district_size_m and same_h
                 and np.array_equal(self.buildings_m, other.buildings_m))
 

@@ -94,7 +94,7 @@ def street_grid_layout(cfg: StreetGridConfig = StreetGridConfig()) -> Layout:
     rects = np.array([[x0, y0, x1, y1] for (y0, y1) in ys for (x0, x1) in xs], dtype=np.float64) * FT_TO_M
     if rects.shape[0] == 0:
         raise LayoutError("street grid: the parameters leave no block inside the district")
-    heights = np.random.default_rng(cfg.height_seed).uniform(*cfg.height_range_m, size=rects.shape[0])
+    heights = np.asarray(np.random.default_rng(cfg.height_seed).uniform(*cfg.height_range_m, size=rects.shape[0]))
     return Layout(rects, heights, cfg.district_ft * FT_TO_M)
 
 

@@ -143,8 +143,9 @@ class PrefetchTransfer(WindTransfer):
         """Store the next layout on a (new) replica; None if no replica is alive (the env stays unprimed)."""
         try:
             self._replica[env] = rid = self.client.pick_replica(hint=env)
-            return self.client.prefetch(rid, env, epoch, -1, layout, wind, self.cfg.model, self.cfg.include_p,
-                                        self.cfg.n, self.cfg.timeout_s)
+            return self.client.prefetch(rid, env_slot=env, epoch=epoch, collect_epoch=-1, layout=layout, wind=wind,
+                                        model=self.cfg.model, include_p=self.cfg.include_p, n=self.cfg.n,
+                                        timeout_s=self.cfg.timeout_s)
         except WindUnavailableError:
             self._replica[env] = None
             return None
@@ -161,8 +162,11 @@ class PrefetchTransfer(WindTransfer):
                 sends.append((i, "prime", cur, self._solve(i, cur[0], cur[1], k), new))
                 primes.append((i, self._prime(i, k + 1, new[0], new[1])))
             else:
-                p = self.client.prefetch(self._replica[i], i, k + 1, k, new[0], new[1], self.cfg.model,
-                                         self.cfg.include_p, self.cfg.n, self.cfg.timeout_s)
+                rid = self._replica[i]
+                assert rid is not None      # primed envs have a replica (checked above)
+                p = self.client.prefetch(rid, env_slot=i, epoch=k + 1, collect_epoch=k, layout=new[0], wind=new[1],
+                                         model=self.cfg.model, include_p=self.cfg.include_p, n=self.cfg.n,
+                                         timeout_s=self.cfg.timeout_s)
                 sends.append((i, "exchange", cur, p, new))
         out: list[Episode] = []
         t0 = time.perf_counter()
@@ -186,10 +190,10 @@ class PrefetchTransfer(WindTransfer):
                         primes.append((i, self._prime(i, k + 1, new[0], new[1])))
                 self._next[i] = new
                 out.append((lay, w, f))
-            for i, p in primes:
+            for i, pr in primes:
                 try:
-                    if p is not None:
-                        p.result()  # PrefetchAck
+                    if pr is not None:
+                        pr.result()  # PrefetchAck
                 except WindUnavailableError:
                     self._replica[i] = None  # primed nowhere: the next call solves it blocking and re-primes
         finally:

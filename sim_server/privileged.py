@@ -93,11 +93,13 @@ def scene_of(core: Any, i: int) -> Scene:
     size = float(core.size_m[i])
     w = core.winds[i]
     active = bool(core.grid.active[i])
-    ux = core.grid.ux[i] if active else None
-    uy = core.grid.uy[i] if active else None
+    ux: np.ndarray | None = None
+    uy: np.ndarray | None = None
+    field_key = 0
+    if active:
+        ux, uy = _frozen(core.grid.ux[i]), _frozen(core.grid.uy[i])
+        field_key = content_key(ux, uy)
     return Scene(district_size_m=size, rects_m=_frozen(rects), heights_m=_frozen(heights),
                  inlet_speed_ms=float(w.speed_ms) if w is not None and active else 0.0,
                  inlet_angle_deg=float(w.angle_deg) if w is not None and active else 0.0,
-                 wind_ux_ms=None if ux is None else _frozen(ux), wind_uy_ms=None if uy is None else _frozen(uy),
-                 layout_key=content_key(np.array([size]), rects),
-                 field_key=content_key(ux, uy) if active else 0)
+                 wind_ux_ms=ux, wind_uy_ms=uy, layout_key=content_key(np.array([size]), rects), field_key=field_key)

@@ -2,7 +2,7 @@
 3D boxes the drone perceives at a few points along it.
 
     python -m sim_server.render_episode --out results/sim_episode.png \\
-        [--case ../shared/datasets/openfoam-urans-128/case_0001000.npz --wind-scale 3] \\
+        [--case data/cfd/openfoam-urans-128/case_0002000.npz --wind-scale 3] \\
         [--layout FILE.json --wind-field FILE.npz] [--perception oracle|camera] [--seed S]
 
 ``--case`` takes an OpenFOAM case npz (``layout_json`` + ``Ux``/``Uy``); ``--wind-scale`` multiplies its field
@@ -27,7 +27,7 @@ from protocol.layout import Layout, WindCondition
 from protocol.schemas import WindField
 from sim_server.config import PerceptionConfig, SimConfig, TaskConfig
 from sim_server.core import DistrictCore
-from sim_server.wind import FieldFileWind, UniformWind
+from sim_server.wind import FieldFileWind, UniformWind, WindSource
 
 
 class ScriptedPilot:
@@ -53,7 +53,7 @@ class ScriptedPilot:
         if self.detour > 0:
             self.detour -= 1
             d = core.target[i, :2] - core.pos[i, :2]
-            perp = self.side * np.array([-d[1], d[0]]) / max(np.linalg.norm(d), 1e-6)
+            perp = self.side * np.array([-d[1], d[0]]) / max(float(np.linalg.norm(d)), 1e-6)
             a[:2] = 0.3 * a[:2] + perp
             a[:2] /= max(1.0, float(np.linalg.norm(a[:2])))
         return a
@@ -92,6 +92,8 @@ def scripted_action(core: DistrictCore, i: int = 0, influence_m: float = 70.0) -
 
 
 def near_any(core: DistrictCore, i: int, radius_m: float) -> bool:
+    if core.last_boxes is None:
+        raise RuntimeError("near_any: call core.perceive() (or step) first: no boxes perceived yet")
     _, verts, ok = core.last_boxes
     for k in np.nonzero(ok[i])[0]:
         lo, hi = verts[i, k, :, :2].min(0), verts[i, k, :, :2].max(0)
@@ -100,10 +102,10 @@ def near_any(core: DistrictCore, i: int, radius_m: float) -> bool:
     return False
 
 
-DEFAULT_CASE = Path(__file__).resolve().parents[2] / "shared/datasets/openfoam-urans-128/case_0001000.npz"
+DEFAULT_CASE = Path(__file__).resolve().parents[1] / "data/cfd/openfoam-urans-128/case_0002000.npz"  # committed
 
 
-def _setup(args: argparse.Namespace) -> tuple[SimConfig, object, str]:
+def _setup(args: argparse.Namespace) -> tuple[SimConfig, WindSource, str]:
     tmp = Path(tempfile.mkdtemp(prefix="windsar_render_"))
     if args.layout or args.case in ("", "none"):
         args.case = None
@@ -153,14 +155,17 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     try:
         core.reset([0])
-        path, snaps, info = [core.pos[0].copy()], [], {}
+        path = [core.pos[0].copy()]
+        snaps: list[tuple[np.ndarray, float, np.ndarray, np.ndarray]] = []
+        info: dict[str, np.ndarray] = {}
         core.perceive()
         n_max = cfg.max_episode_steps()
         every = max(1, int(n_max / 40))
         pilot = ScriptedPilot()
         for t in range(n_max):
-            if t % every == 0 and len(snaps) < 64:
-                snaps.append((core.pos[0].copy(), core.yaw[0], core.last_boxes[1][0].copy(), core.last_boxes[2][0].copy()))
+            if t % every == 0 and len(snaps) < 64 and core.last_boxes is not None:
+                boxes = core.last_boxes
+                snaps.append((core.pos[0].copy(), float(core.yaw[0]), boxes[1][0].copy(), boxes[2][0].copy()))
             _, term, trunc, info = core.step(pilot(core)[None])
             path.append(core.pos[0].copy())
             core.perceive()
@@ -203,7 +208,8 @@ def _plot(core: DistrictCore, path: np.ndarray, snaps: list, args: argparse.Name
     ax.plot(path[:, 0], path[:, 1], color="magenta", lw=2, label="drone path")
     ax.plot(*core.start[0, :2], "o", color="lime", ms=9, label="start")
     ax.plot(*core.target[0, :2], "o", color="deepskyblue", ms=11, label="target")
-    pick = np.linspace(0, len(snaps) - 1, min(args.snapshots, len(snaps))).round().astype(int) if snaps else []
+    pick: list[int] = (np.linspace(0, len(snaps) - 1, min(args.snapshots, len(snaps))).round().astype(int).tolist()
+                       if snaps else [])
     half = np.deg2rad(core.cfg.perception.hfov_deg) / 2
     rng_m = 120.0
     for j, k in enumerate(pick):
@@ -220,7 +226,7 @@ def _plot(core: DistrictCore, path: np.ndarray, snaps: list, args: argparse.Name
     ax.set_ylim(0, L)
     ax.set_xlabel("x east (m)")
     ax.set_ylabel("y north (m)")
-    w = core.winds[0]
+    w = core.winds[0] or WindCondition(0.0, 0.0)
     ax.set_title(f"WindSAR episode ({what}; {core.cfg.perception.mode} perception)\n"
                  f"inlet {w.speed_ms:.1f} m/s towards {w.angle_deg:.0f} deg; orange: strong wind "
                  f"(>= {core.strong_thr:.1f} m/s); outcome: {outcome}", fontsize=9)

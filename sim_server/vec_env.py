@@ -79,6 +79,12 @@ class DistrictVecEnv(VecEnv):
     def unwrapped(self) -> "DistrictVecEnv":
         return self
 
+    def _local(self) -> DistrictCore:
+        """The in-process core (``workers=1``); exactly one of ``core`` and ``pool`` is set."""
+        if self.core is None:
+            raise RuntimeError("DistrictVecEnv: no in-process core with SimConfig.workers > 1")
+        return self.core
+
     @property
     def wind_wait_s(self) -> float:
         return 0.0 if self.core is None else float(self.core.source.wait_s_total)
@@ -88,7 +94,7 @@ class DistrictVecEnv(VecEnv):
         if self.pool is not None:
             self.pool.set_task(task)
         else:
-            self.core.set_task(task)
+            self._local().set_task(task)
         self.max_episode_length = self.cfg.max_episode_steps(task)
 
     def warm_layouts(self) -> None:
@@ -96,14 +102,14 @@ class DistrictVecEnv(VecEnv):
         if self.pool is not None:
             self.pool.warm_layouts()
         else:
-            self.core.provider.warm()
+            self._local().provider.warm()
 
     def get_observations(self) -> TensorDict:
         return self._pack(self._obs)
 
     def privileged(self) -> PrivilegedState:
         """Ground truth after the last step (auto-resets included), for the planner and evaluation only."""
-        return self.pool.state if self.pool is not None else state_of(self.core)
+        return self.pool.state if self.pool is not None else state_of(self._local())
 
     def scenes(self, env_ids: np.ndarray | list[int]) -> list[Scene]:
         """The current :class:`Scene` (layout, inlet, wind field) of each of ``env_ids``."""
@@ -112,10 +118,10 @@ class DistrictVecEnv(VecEnv):
             raise IndexError(f"scenes: env ids must be in [0, {self.num_envs}), got {ids.tolist()}")
         if self.pool is not None:
             return self.pool.scenes(ids)
-        return [scene_of(self.core, int(i)) for i in ids.tolist()]
+        return [scene_of(self._local(), int(i)) for i in ids.tolist()]
 
     def _pack(self, obs: np.ndarray) -> TensorDict:
-        size = self.pool.state.district_size_m if self.pool is not None else self.core.size_m
+        size = self.pool.state.district_size_m if self.pool is not None else self._local().size_m
         side = size.astype(np.float32).reshape(-1, 1)
         return TensorDict({"policy": torch.from_numpy(obs.copy()).to(self.device),
                            DISTRICT_KEY: torch.from_numpy(side).to(self.device)},
@@ -127,8 +133,10 @@ class DistrictVecEnv(VecEnv):
         if self.pool is not None:
             if not np.array_equal(buf, self.pool.steps):
                 self.pool.set_steps(buf)
-        elif not np.array_equal(buf, self.core.steps):
-            self.core.steps[:] = np.minimum(buf, self.core.max_steps - 1)
+        else:
+            core = self._local()
+            if not np.array_equal(buf, core.steps):
+                core.steps[:] = np.minimum(buf, core.max_steps - 1)
 
     def step(self, actions: torch.Tensor) -> tuple[TensorDict, torch.Tensor, torch.Tensor, dict]:
         self._sync_runner_lengths()
@@ -141,7 +149,7 @@ class DistrictVecEnv(VecEnv):
             self._obs, rew, done, trunc, summ = self.pool.step(a)
             steps = self.pool.steps
         else:
-            core = self.core
+            core = self._local()
             rew, term, trunc, info = core.step(a)
             done = term | trunc
             ids = np.nonzero(done)[0]

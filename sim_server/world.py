@@ -147,9 +147,9 @@ class PyBulletWorld:
         if cps:
             for cp in cps:
                 for b in (cp[1], cp[2]):
-                    i = self._drone_of_body.get(b)
-                    if i is not None:
-                        hit[i] = True
+                    j = self._drone_of_body.get(b)
+                    if j is not None:
+                        hit[j] = True
         return hit
 
     def read_state(self) -> tuple[np.ndarray, np.ndarray]:
