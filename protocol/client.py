@@ -1,6 +1,7 @@
 """``WindClient``: the simulator side of the wind service, with client-side balancing over replicas.
 
-zenoh does not balance queryables (notes "Several wind replicas"), so the client:
+zenoh does not balance queryables (a ``get`` goes to every matching replica, or to one chosen by locality), so
+the client:
 
 - tracks live replicas with a liveliness subscriber on ``windsar/wind/replica/*`` (``history=True``), drained from
   a FIFO channel at every call (no callback thread);

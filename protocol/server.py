@@ -1,19 +1,20 @@
 """A zenoh queryable served from a FIFO channel in its own thread: decode -> validate -> handle -> reply.
 
 ``QueryableServer(session, key, batch_handler, ...)`` declares ``key`` (``complete=True``) with a FIFO channel
-(never a slow callback: notes pitfalls 2-3) and starts one thread that
+(never a slow callback: a callback runs on zenoh's own threads and blocks its network I/O) and starts one thread that
 
 1. blocks on the channel,
 2. drains every query that has already arrived (up to ``max_batch``): the batching hook,
 3. decodes each payload with ``protocol.codec.decode``; undecodable or unexpected messages get an ``ErrorReply``
    at once (the server stays up),
 4. hands the valid requests to ``batch_handler(list[request]) -> list[reply message]`` (same order) and replies,
-5. drops every ``Query`` right after replying (consolidation needs that, notes "Consolidation").
+5. drops every ``Query`` right after replying (the querier's ``get`` ends only when every replier has dropped its
+   query: a kept query keeps it waiting until its timeout).
 
 A handler may return a ``Deferred`` instead of a reply for requests answered later from another thread (the
 wind service's compute worker): the query is kept and ``Deferred.resolve(msg)`` replies and drops it, exactly once.
 An exception of the handler becomes an ``ErrorReply(internal)`` for each query of that batch. ``stop()`` wakes the
-thread with a local query (``undeclare`` while ``recv`` blocks would fail, pitfall 6) and joins it; closing the
+thread with a local query (``undeclare`` while ``recv`` blocks would fail) and joins it; closing the
 session also ends the thread.
 """
 from __future__ import annotations

@@ -254,8 +254,9 @@ class DistrictCore:
         reached = (dis < cfg.reward.target_radius_m) & ~hit & ~oob
         crashed = (hit | oob) & ~reached
         timeout = (self.steps >= self.max_steps) & ~reached & ~crashed
-        terms = reward_terms(cfg.reward, self.dis_prev, dis, self.dis0, reached, crashed, timeout, in_strong,
-                             self.dis_wind, self.stuck_on, self.route_strong & ~self.entered_strong)
+        terms = reward_terms(cfg.reward, dis_prev=self.dis_prev, dis_now=dis, dis0=self.dis0, reached=reached,
+                             crashed=crashed, timeout=timeout, in_strong=in_strong, dis_wind_m=self.dis_wind,
+                             stuck_on=self.stuck_on, wind_bonus_ok=self.route_strong & ~self.entered_strong)
         self.dis_prev = dis
         rew = np.zeros(self.n)
         for k, v in terms.items():
@@ -279,8 +280,10 @@ class DistrictCore:
     def observe(self) -> np.ndarray:
         _, verts, ok = self.perceive()
         c = self.cfg
-        return build_observation(verts, ok, self.pos, self.vel, self.target, self.drift, self.strong_pos,
-                                 self.has_strong, self.size_m, c.drone.top_airspeed_ms, c.drone.ceiling_m)
+        return build_observation(box_vertices_m=verts, box_ok=ok, pos_m=self.pos, vel_ms=self.vel,
+                                 target_m=self.target, drift_ms=self.drift, strong_pos_m=self.strong_pos,
+                                 has_strong=self.has_strong, district_size_m=self.size_m,
+                                 top_speed_ms=c.drone.top_airspeed_ms, ceiling_m=c.drone.ceiling_m)
 
     def episode_summary(self, ids: np.ndarray, info: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
         """Per-episode values for the finished envs ``ids`` (before they are reset)."""

@@ -35,7 +35,7 @@ OBS_CLIP = 10.0
 DISTRICT_KEY = "district_m"   # the observation TensorDict's (N, 1) group: each env's district side, metres
 
 
-def build_observation(box_vertices_m: np.ndarray, box_ok: np.ndarray, pos_m: np.ndarray, vel_ms: np.ndarray,
+def build_observation(*, box_vertices_m: np.ndarray, box_ok: np.ndarray, pos_m: np.ndarray, vel_ms: np.ndarray,
                       target_m: np.ndarray, drift_ms: np.ndarray, strong_pos_m: np.ndarray, has_strong: np.ndarray,
                       district_size_m: np.ndarray, top_speed_ms: float, ceiling_m: float) -> np.ndarray:
     """(N, 87) float32 observation (a fresh array).

@@ -28,7 +28,7 @@ from sim_server.config import RewardConfig
 TERMS = ("distance", "target", "wind", "collision", "stuck", "timeout", "time")
 
 
-def reward_terms(cfg: RewardConfig, dis_prev: np.ndarray, dis_now: np.ndarray, dis0: np.ndarray,
+def reward_terms(cfg: RewardConfig, *, dis_prev: np.ndarray, dis_now: np.ndarray, dis0: np.ndarray,
                  reached: np.ndarray, crashed: np.ndarray, timeout: np.ndarray, in_strong: np.ndarray,
                  dis_wind_m: np.ndarray, stuck_on: np.ndarray, wind_bonus_ok: np.ndarray,
                  ) -> dict[str, np.ndarray]:

@@ -1,6 +1,6 @@
 """One PyBullet DIRECT world holding every env of a process: each env's district at its own offset.
 
-Layout choices (measured; see benchmarks/sim_speed.py and /work/shared/notes/pybullet.md):
+Layout choices (measured with pybullet 3.2.7 on the development CPU; see benchmarks/sim_speed.py):
 
 * Each env's buildings are ONE static body: a concave triangle mesh of all its boxes (12 triangles each,
   ``GEOM_FORCE_CONCAVE_TRIMESH``, useMaximalCoordinates). Measured alternatives: 49 separate bodies cost ~10 ms

@@ -1,4 +1,5 @@
-"""Shared zenoh fixtures: real sessions over unix sockets in a short temp dir, always closed (notes pitfall 1)."""
+"""Shared zenoh fixtures: real sessions over unix sockets in a short temp dir, always closed (an unclosed
+session keeps its threads and sockets and can hang the interpreter at exit)."""
 from __future__ import annotations
 
 import shutil

@@ -1,10 +1,10 @@
 #!/usr/bin/env bash
 # Rebuild the wind surrogate v0.4 from the v0.3 model in git history (wind_server/surrogate/README.md,
 # "Distillation", round 3). Needs the v0.3 chain's control teacher runs/wind_ft/wind_surrogate.pt
-# (bash scripts/train_surrogate_v03.sh makes it). About 1 h of one CPU core. The result goes to
+# (bash scripts/surrogate_distill_rounds_1_2.sh makes it). About 1 h of one CPU core. The result goes to
 # runs/wind_distill3/wind_surrogate.pt (copy it and its .json to checkpoints/ to ship it).
 #
-#   bash scripts/train_surrogate_v04.sh            # every step; a step whose output exists is skipped
+#   bash scripts/surrogate_distill_round_3.sh            # every step; a step whose output exists is skipped
 set -euo pipefail
 cd "$(dirname "$0")/.."
 PY=${PY:-.venv/bin/python}
@@ -20,7 +20,7 @@ if [ ! -f runs/v03.pt ]; then
 fi
 if [ ! -f runs/wind_ft/wind_surrogate.pt ]; then
   echo "error: runs/wind_ft/wind_surrogate.pt (the v0.3 chain's control teacher) is missing:" \
-       "run bash scripts/train_surrogate_v03.sh first" >&2
+       "run bash scripts/surrogate_distill_rounds_1_2.sh first" >&2
   exit 2
 fi
 if [ ! -f runs/pseudo/pseudo3_f16.npz ]; then

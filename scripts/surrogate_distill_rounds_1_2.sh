@@ -3,7 +3,7 @@
 # "Distillation"). About 2 h on one CPU core. Intermediate models and pseudo-labelled districts go to runs/;
 # the result to runs/wind_distill2/wind_surrogate.pt (copy it to checkpoints/ to ship it).
 #
-#   bash scripts/train_surrogate_v03.sh            # every step; a step whose output exists is skipped
+#   bash scripts/surrogate_distill_rounds_1_2.sh            # every step; a step whose output exists is skipped
 set -euo pipefail
 cd "$(dirname "$0")/.."
 PY=${PY:-.venv/bin/python}
