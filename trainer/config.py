@@ -34,8 +34,9 @@ class ModelConfig:
 @dataclass(frozen=True)
 class PPOConfig:
     """rsl-rl PPO keys. ``schedule='fixed'``: the LR is set by the curriculum (constant, cosine-cyclic in phase 4),
-    because the adaptive KL rule sits at its 1e-5 floor with few envs (notes). The value clip is off: returns reach
-    ~100 (distance reward) and rsl-rl's clip is an absolute +-clip_param."""
+    because with few envs rsl-rl's adaptive KL rule (``schedule='adaptive'``: the LR / 1.5 at every mini-batch whose
+    KL exceeds 2 x ``desired_kl``, down to a floor of 1e-5) sat at that floor in development runs. The value clip is
+    off: returns reach ~100 (distance reward) and rsl-rl's clip is an absolute +-clip_param."""
 
     num_learning_epochs: int = 4
     num_mini_batches: int = 4
@@ -250,8 +251,8 @@ def quick_config(run_dir: str = "runs/quick") -> TrainConfig:
     iterations then 40 PPO, the same network at half width (128), phase 1 (still air; phase 2 would need 60 %
     success over 30 episodes and then uses the analytic wind model, so no surrogate checkpoint is needed).
     Snapshots after iterations 40 and 80 feed ``trainer.train.learning_check`` (the policy alone on the same 16
-    still-air episodes at 0 / 40 / 80 / 120). Measured (`make up-quick`, session 8): 116 s of training, 145 s in
-    all; success 0.00 / 0.19 / 0.25 / 0.31, mean reward -10.9 / 63.5 / 73.1 / 83.7."""
+    still-air episodes at 0 / 40 / 80 / 120). Measured with `make up-quick` on the 2-core development CPU: 116 s of
+    training, 145 s in all; success 0.00 / 0.19 / 0.25 / 0.31, mean reward -10.9 / 63.5 / 73.1 / 83.7."""
     return TrainConfig(
         num_envs=32, num_steps_per_env=32, max_iterations=120, save_every=10, run_dir=run_dir,
         snapshot_iterations=(40, 80),

@@ -44,7 +44,8 @@ class PhaseTask:
 
 def task_for_phase(phase: int, iteration_in_phase: int, cfg: CurriculumConfig) -> PhaseTask:
     """The task of ``phase`` (1..4) at its ``iteration_in_phase``-th iteration."""
-    sr = tuple(cfg.speed_range_ms)
+    lo, hi = cfg.speed_range_ms
+    sr = (lo, hi)
     if phase == 1:
         return PhaseTask("none", False, False, sr)
     if phase == 2:

@@ -11,11 +11,15 @@ from __future__ import annotations
 
 import dataclasses
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from protocol.config import ZenohSessionConfig
 from trainer.curriculum import PhaseTask
 from trainer.wind_process import WindServerProcess, WindServerSpec, probe_health
+
+if TYPE_CHECKING:   # the simulator and torch load only when an env is built
+    from sim_server.vec_env import DistrictVecEnv
+    from trainer.shield import ShieldedEnv
 
 DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
 
@@ -125,12 +129,12 @@ def make_sim_config(num_envs: int, seed: int, task: PhaseTask, wind_source: str 
     return dataclasses.replace(base, task=sim_task(task, max_ep))
 
 
-def make_env(sim_cfg: Any, wind: Any = None, shield: Any = None) -> Any:
+def make_env(sim_cfg: Any, wind: Any = None, shield: Any = None) -> DistrictVecEnv | ShieldedEnv:
     """The simulator's vectorised env; wrapped in ``trainer.shield.ShieldedEnv`` when ``shield`` (a
     ``ShieldConfig``) is enabled."""
     from sim_server.vec_env import DistrictVecEnv
 
-    env = DistrictVecEnv(sim_cfg, wind=wind)
+    env: DistrictVecEnv | ShieldedEnv = DistrictVecEnv(sim_cfg, wind=wind)
     if shield is not None and shield.enabled:
         from trainer.shield import ShieldedEnv
 

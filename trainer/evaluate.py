@@ -30,7 +30,7 @@ import sys
 import time
 from collections import Counter
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 
@@ -41,7 +41,10 @@ from trainer.eval_cli import OUTCOMES, InputError, parse_args, parse_outcomes, v
 if TYPE_CHECKING:   # torch, the simulator and matplotlib load only once the inputs are checked (eval_cli)
     from tqdm import tqdm
 
+    from sim_server.vec_env import DistrictVecEnv
+    from sim_server.wind import WindSource
     from trainer.model import PaperLSTMPolicy
+    from trainer.shield import ShieldedEnv
 
 EVAL_LAYOUT_SEED0 = 1_000_000_000
 __all__ = ["EVAL_LAYOUT_SEED0", "OUTCOMES", "ExpertPilot", "InputError", "evaluate", "load_actor", "main",
@@ -76,6 +79,14 @@ def load_actor(checkpoint: str | Path, obs: Any) -> tuple[PaperLSTMPolicy, Train
     return actor, cfg
 
 
+class Pilot(Protocol):
+    """What ``run_mode`` flies: a ``PaperLSTMPolicy`` (``load_actor``) or an :class:`ExpertPilot`."""
+
+    def __call__(self, obs: Any, stochastic_output: bool = False) -> Any: ...
+
+    def reset(self, dones: Any = None) -> None: ...
+
+
 class ExpertPilot:
     """The planning expert behind the actor interface ``run_mode`` uses (``pilot(obs)``, ``pilot.reset(dones)``)."""
 
@@ -84,9 +95,12 @@ class ExpertPilot:
 
         self.expert = PlanningExpert(env)
 
-    def __call__(self, obs: Any) -> Any:
+    def __call__(self, obs: Any, stochastic_output: bool = False) -> Any:
+        """The expert's actions; it has no Gaussian to sample (``stochastic_output`` is refused)."""
         import torch
 
+        if stochastic_output:
+            raise ValueError("the planning expert is deterministic; --stochastic applies to --pilot policy only")
         return torch.as_tensor(self.expert.actions())
 
     def reset(self, dones: Any = None) -> None:
@@ -111,7 +125,7 @@ def split_episodes(n: int, modes: tuple[str, ...]) -> dict[str, int]:
     return {m: k for m, k in out.items() if k > 0}
 
 
-def run_mode(actor: PaperLSTMPolicy, env: Any, n_episodes: int, plot_budget: int, max_steps: int,
+def run_mode(actor: Pilot, env: DistrictVecEnv | ShieldedEnv, n_episodes: int, plot_budget: int, max_steps: int,
              bar: tqdm, stochastic: bool = False, plot_envs: set[int] | None = None,
              ) -> tuple[list[dict[str, Any]], list[dict[str, Any]]]:
     """Fly ``n_episodes`` (fixed quota per env); returns (episode records, trajectory records for plots).
@@ -164,7 +178,7 @@ def run_mode(actor: PaperLSTMPolicy, env: Any, n_episodes: int, plot_budget: int
                 continue
             ids = np.nonzero(d)[0]
             log = {key: v.cpu().numpy() for key, v in extras["log"].items()}
-            for j, i in enumerate(ids):
+            for j, i in enumerate(ids.tolist()):
                 if done_count[i] >= quota[i]:
                     continue
                 outcome = next((o for o in OUTCOMES if log[f"Metrics/{o}_rate"][j] > 0.5), "unknown")
@@ -241,6 +255,7 @@ def evaluate(args: argparse.Namespace) -> dict[str, Any]:
         for m_idx, (mode, n_ep) in enumerate(plan.items()):
             task = PhaseTask(mode, False, False, (1.3, 20.0))
             n_env = max(1, min(args.num_envs, n_ep))
+            wind: WindSource | None
             if args.wind_field is not None:
                 from sim_server.wind import FieldFileWind
                 wind = FieldFileWind(args.wind_field) if mode != "none" else None
@@ -258,6 +273,7 @@ def evaluate(args: argparse.Namespace) -> dict[str, Any]:
                 sim_cfg = dataclasses.replace(sim_cfg, task=sim_task(task, args.max_episode_s))
             env = make_env(sim_cfg, wind=wind)
             try:
+                actor: Pilot
                 if args.pilot == "expert":
                     actor = ExpertPilot(env)
                 else:

@@ -74,7 +74,7 @@ class PlanningExpert:
         self.climb_ms = env.cfg.drone.max_climb_ms
         self._graphs: OrderedDict[tuple[int, int], tuple[Any, ...]] = OrderedDict()
         self._plans: OrderedDict[tuple[tuple[int, int], int], np.ndarray] = OrderedDict()
-        self._key: list[tuple[int, int] | None] = [None] * self.n
+        self._key: list[tuple[tuple[int, int], int] | None] = [None] * self.n   # (field key, target cell)
         self._pred: np.ndarray | None = None          # (N, cells) predecessor towards the target, -1 at the target
         self._g = 0
         self.wall_dist_m = np.full(self.n, np.inf)   # distance to the nearest building at the last ``actions``
@@ -241,6 +241,9 @@ class PlanningExpert:
         if stale.size:
             self.replan(stale)
         st, c, g = self.state, self.cfg, self._g
+        pred_all = self._pred
+        if pred_all is None:
+            raise RuntimeError("PlanningExpert.actions: no plan was made (the env has no envs: num_envs must be >= 1)")
         n = self.n
         rows = np.arange(n)
         pos = st.pos_w_m
@@ -249,13 +252,13 @@ class PlanningExpert:
         hops = max(1, int(round(c.lookahead_m / float(cell_m.mean()))))
         chain = [cur]
         for _ in range(2 * hops):
-            nxt = self._pred[rows, chain[-1]]
+            nxt = pred_all[rows, chain[-1]]
             chain.append(np.where(nxt < 0, chain[-1], nxt))
         def centre(cidx: np.ndarray) -> np.ndarray:
             iy, ix = np.divmod(cidx, g)
             return np.stack([(ix + 0.5) * cell_m, (iy + 0.5) * cell_m], axis=1)
         p1, p2 = centre(chain[hops]), centre(chain[2 * hops])
-        unreachable = (self._pred[rows, cur] < 0) & (chain[hops] == cur)
+        unreachable = (pred_all[rows, cur] < 0) & (chain[hops] == cur)
         d_t = st.target_w_m[:, :2] - pos[:, :2]
         dist_t = np.linalg.norm(d_t, axis=1)
         near = dist_t < 2.0 * float(cell_m.mean())

@@ -22,7 +22,7 @@ Only student-flown episodes are reported to the curriculum (the success the curr
 from __future__ import annotations
 
 import time
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import torch
@@ -33,8 +33,11 @@ from trainer.config import TrainConfig
 from trainer.expert import ExpertConfig, PlanningExpert
 from trainer.outcomes import OutcomeCounter
 
+if TYPE_CHECKING:   # the model (and rsl-rl) load with the runner
+    from trainer.model import PaperLSTMPolicy
 
-def unroll(model: nn.Module, obs: torch.Tensor, dones: torch.Tensor, h0: tuple[torch.Tensor, torch.Tensor],
+
+def unroll(model: PaperLSTMPolicy, obs: torch.Tensor, dones: torch.Tensor, h0: tuple[torch.Tensor, torch.Tensor],
            ) -> torch.Tensor:
     """Raw outputs (T, N, out) of a :class:`trainer.model.PaperLSTMPolicy` over a rollout ``obs`` (T, N, D),
     starting from LSTM state ``h0`` ((1, N, H) each); the state is zeroed after ``dones[t]`` (T, N)."""
@@ -51,7 +54,7 @@ def unroll(model: nn.Module, obs: torch.Tensor, dones: torch.Tensor, h0: tuple[t
     return model.mlp(torch.stack(outs))
 
 
-def _state(model: nn.Module, n: int) -> tuple[torch.Tensor, torch.Tensor]:
+def _state(model: PaperLSTMPolicy, n: int) -> tuple[torch.Tensor, torch.Tensor]:
     hs = model.get_hidden_state()
     if hs is None:
         size = model.rnn.rnn.hidden_size
@@ -109,7 +112,7 @@ class DaggerLearner:
             self._fresh = False
         t0 = time.time()
         h0_a, h0_c = _state(actor, self.n), _state(critic, self.n)
-        buf = {k: [] for k in ("obs", "label", "done", "reward", "value", "weight")}
+        buf: dict[str, list[torch.Tensor]] = {k: [] for k in ("obs", "label", "done", "reward", "value", "weight")}
         with torch.inference_mode():
             for _ in range(t_len):
                 label = torch.as_tensor(self.expert.actions())

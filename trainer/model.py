@@ -198,11 +198,12 @@ class PaperLSTMPolicy(RNNModel):
                               edge_features)
         self.rnn = RNN(self.trunk.out_dim, rnn_hidden_dim, rnn_num_layers, "lstm")
         out_dim = self.distribution.input_dim if self.distribution is not None else output_dim
-        self.mlp = nn.Sequential(nn.Linear(rnn_hidden_dim, out_dim))
+        head = nn.Linear(rnn_hidden_dim, out_dim)
+        self.mlp = nn.Sequential(head)
         if self.distribution is not None:
             # small initial action mean (PPO practice); the Gaussian std is a separate parameter
-            nn.init.orthogonal_(self.mlp[0].weight, gain=0.01)
-            nn.init.zeros_(self.mlp[0].bias)
+            nn.init.orthogonal_(head.weight, gain=0.01)
+            nn.init.zeros_(head.bias)
 
     def get_latent(self, obs: TensorDict, masks: torch.Tensor | None = None,
                    hidden_state: HiddenState = None) -> torch.Tensor:
@@ -219,15 +220,16 @@ class PaperLSTMPolicy(RNNModel):
         return _OnnxPaperLSTM(self, verbose)
 
 
-def _copy_export_parts(wrapper: nn.Module, model: "PaperLSTMPolicy") -> None:
-    """Give an export wrapper its own copies of the policy's normaliser, trunk, LSTM, head and the
-    deterministic output (the action mean)."""
-    wrapper.obs_normalizer = copy.deepcopy(model.obs_normalizer)
-    wrapper.trunk = copy.deepcopy(model.trunk)
-    wrapper.rnn = copy.deepcopy(model.rnn.rnn)
-    wrapper.head = copy.deepcopy(model.mlp)
-    wrapper.deterministic_output = (model.distribution.as_deterministic_output_module()
-                                    if model.distribution is not None else nn.Identity())
+def _export_parts(model: "PaperLSTMPolicy") -> tuple[nn.Module, BoxTrunk, nn.LSTM, nn.Sequential, nn.Module]:
+    """An export wrapper's own copies of the policy's normaliser, trunk, LSTM, head and the deterministic
+    output (the action mean), in that order."""
+    normalizer = copy.deepcopy(model.obs_normalizer)
+    trunk = copy.deepcopy(model.trunk)
+    rnn = copy.deepcopy(model.rnn.rnn)
+    head = copy.deepcopy(model.mlp)
+    deterministic_output = (model.distribution.as_deterministic_output_module()
+                            if model.distribution is not None else nn.Identity())
+    return normalizer, trunk, rnn, head, deterministic_output
 
 
 class _JitPaperLSTM(nn.Module):
@@ -235,9 +237,11 @@ class _JitPaperLSTM(nn.Module):
 
     def __init__(self, model: PaperLSTMPolicy) -> None:
         super().__init__()
-        _copy_export_parts(self, model)
+        self.obs_normalizer, self.trunk, self.rnn, self.head, self.deterministic_output = _export_parts(model)
         self.register_buffer("hidden_state", torch.zeros(self.rnn.num_layers, 1, self.rnn.hidden_size))
         self.register_buffer("cell_state", torch.zeros(self.rnn.num_layers, 1, self.rnn.hidden_size))
+        self.hidden_state: torch.Tensor     # the two buffers above, declared for the type checker
+        self.cell_state: torch.Tensor
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         x = self.trunk(self.obs_normalizer(x), x)
@@ -260,7 +264,7 @@ class _OnnxPaperLSTM(nn.Module):
     def __init__(self, model: PaperLSTMPolicy, verbose: bool) -> None:
         super().__init__()
         self.verbose = verbose
-        _copy_export_parts(self, model)
+        self.obs_normalizer, self.trunk, self.rnn, self.head, self.deterministic_output = _export_parts(model)
         self.input_size = model.obs_dim
         self.hidden_size = self.rnn.hidden_size
         self.num_layers = self.rnn.num_layers

@@ -73,6 +73,8 @@ class StopRequested:
 class CurriculumRunner(OnPolicyRunner):
     """OnPolicyRunner + curriculum. ``set_task(PhaseTask)`` is forwarded to the env by ``apply_task``."""
 
+    current_learning_iteration: int     # set by OnPolicyRunner (untyped); the NEXT iteration to run
+
     def __init__(self, env: Any, cfg: TrainConfig, run_dir: str | os.PathLike, device: str = "cpu",
                  apply_task: Callable[[PhaseTask], None] | None = None,
                  wind_wait_s: Callable[[], float] | None = None, extra_json: dict[str, Any] | None = None) -> None:

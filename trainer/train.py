@@ -25,13 +25,18 @@ import shutil
 import sys
 import time
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import torch
 
 from trainer.config import TrainConfig, WindConfig, quick_config, save_json_atomic
+from trainer.curriculum import PhaseTask
 from trainer.envs import DEFAULT_ENDPOINT, WindLink, make_env, make_sim_config, repo_root
 from trainer.runner import LATEST, CurriculumRunner, StopRequested, snapshot_name
+
+if TYPE_CHECKING:
+    from sim_server.vec_env import DistrictVecEnv
+    from trainer.shield import ShieldedEnv
 
 POLICY_PATH = "checkpoints/policy.pt"
 
@@ -279,11 +284,14 @@ def run(args: argparse.Namespace) -> int:
                                           wind_source="none", overrides=cfg.sim_overrides)
                 env = make_env(sim_cfg, wind=wind_src, shield=cfg.shield)
                 try:
-                    runner = CurriculumRunner(
-                        env, cfg, run_dir, apply_task=lambda t, e=env: e.set_task(
-                            _sim_task(t, cfg)),
-                        wind_wait_s=lambda s=wind_src: float(getattr(s, "wait_s_total", 0.0)) if s else 0.0,
-                        extra_json={"sim_config": json.loads(sim_cfg.to_json())})
+                    def apply_task(t: PhaseTask, e: DistrictVecEnv | ShieldedEnv = env) -> None:
+                        e.set_task(_sim_task(t, cfg))
+
+                    def wind_wait_s(s: Any = wind_src) -> float:
+                        return float(getattr(s, "wait_s_total", 0.0)) if s else 0.0
+
+                    runner = CurriculumRunner(env, cfg, run_dir, apply_task=apply_task, wind_wait_s=wind_wait_s,
+                                              extra_json={"sim_config": json.loads(sim_cfg.to_json())})
                     if ckpt is not None:
                         runner.load(str(ckpt))
                     elif args.quick and not (run_dir / INITIAL).exists():

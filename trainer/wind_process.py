@@ -15,7 +15,7 @@ import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, BinaryIO
 
 from protocol.config import ZenohSessionConfig
 from protocol.schemas import HealthReply
@@ -48,7 +48,7 @@ class WindServerProcess:
         self.spec = spec
         self.start_timeout_s = start_timeout_s
         self.proc: subprocess.Popen | None = None
-        self._log_file = None
+        self._log_file: BinaryIO | None = None
 
     def command(self) -> list[str]:
         cmd = [sys.executable, "-m", "wind_server", "serve", "--model", self.spec.model,
