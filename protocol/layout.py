@@ -35,6 +35,8 @@ DISTRICT_SIZE_M = 914.4
 FT_TO_M = 0.3048
 MAX_WIND_SPEED_MS = 100.0
 """Readers reject inlet speeds above this (the training distribution is 1.3-20 m/s)."""
+DISTRICT_RANGE_M = (50.0, 20_000.0)
+"""Sensible district sides a reader accepts (a 50 m district holds one building; 20 km is a whole city)."""
 _UNITS = {"m": 1.0, "ft": FT_TO_M}
 _EDGE_TOL_M = 1e-6
 
@@ -157,6 +159,10 @@ class Layout:
         size = d.get("district_size", DISTRICT_SIZE_M / scale)
         if isinstance(size, bool) or not isinstance(size, (int, float)) or not math.isfinite(size) or size <= 0:
             raise LayoutError(f"district_size: must be a positive finite number, got {size!r}")
+        lo, hi = DISTRICT_RANGE_M
+        if not lo <= size * scale <= hi:   # a reader's check: a Layout object itself may be any size
+            raise LayoutError(f"district_size: {size * scale:g} m is outside the sensible range [{lo:g}, {hi:g}] m "
+                              "(check the units: \"units\": \"m\" or \"ft\")")
         if "buildings" not in d:
             raise LayoutError("buildings: missing (a list of [xmin, ymin, xmax, ymax])")
         raw = d["buildings"]

@@ -23,13 +23,14 @@ from __future__ import annotations
 
 import enum
 import json
+import math
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Union
 
 import numpy as np
 
-from protocol.layout import DISTRICT_SIZE_M
+from protocol.layout import DISTRICT_RANGE_M, DISTRICT_SIZE_M
 
 if TYPE_CHECKING:  # runtime import is lazy so that this module loads on its own
     from protocol.layout import Layout, WindCondition
@@ -37,6 +38,40 @@ if TYPE_CHECKING:  # runtime import is lazy so that this module loads on its own
 SCHEMA_VERSION = 1
 DEFAULT_GRID_N = 128
 _DISTRICT_SIZE_M = DISTRICT_SIZE_M
+
+
+MIN_FIELD_N = 4
+"""Smallest wind grid a reader accepts (cells per side)."""
+MAX_FIELD_SPEED_MS = 150.0
+"""Largest |U| a wind field may hold (far above any urban wind; a larger value is a unit or solver error)."""
+
+
+class FieldFileError(ValueError):
+    """A wind-field file or array is malformed; the message names the file and what is wrong."""
+
+
+def check_field_arrays(ux: np.ndarray, uy: np.ndarray, dx_m: float, source: str) -> None:
+    """Raise :class:`FieldFileError` unless ``ux``, ``uy`` are equal square float grids of >= ``MIN_FIELD_N``
+    cells, finite, with |U| <= ``MAX_FIELD_SPEED_MS``, and ``dx_m`` a positive cell size giving a district side in
+    ``DISTRICT_RANGE_M``. ``source`` names the file (or message) in the error."""
+    if ux.ndim != 2 or ux.shape[0] != ux.shape[1] or uy.shape != ux.shape:
+        raise FieldFileError(f"{source}: Ux {ux.shape} and Uy {uy.shape} must be the same N x N grid")
+    if not (np.issubdtype(ux.dtype, np.floating) and np.issubdtype(uy.dtype, np.floating)):
+        raise FieldFileError(f"{source}: Ux / Uy must be floating point, got {ux.dtype} / {uy.dtype}")
+    n = ux.shape[0]
+    if n < MIN_FIELD_N:
+        raise FieldFileError(f"{source}: a {n} x {n} grid is too coarse; need at least {MIN_FIELD_N} x {MIN_FIELD_N}")
+    if not (np.isfinite(ux).all() and np.isfinite(uy).all()):
+        raise FieldFileError(f"{source}: Ux / Uy hold NaN or infinite values")
+    top = float(np.sqrt(np.max(ux.astype(np.float64) ** 2 + uy.astype(np.float64) ** 2)))
+    if top > MAX_FIELD_SPEED_MS:
+        raise FieldFileError(f"{source}: |U| reaches {top:.3g} m/s > {MAX_FIELD_SPEED_MS:g} m/s (wrong units?)")
+    if not (math.isfinite(dx_m) and dx_m > 0):
+        raise FieldFileError(f"{source}: dx_m must be a positive number of metres, got {dx_m}")
+    lo, hi = DISTRICT_RANGE_M
+    if not lo <= n * dx_m <= hi:
+        raise FieldFileError(f"{source}: {n} cells x dx_m {dx_m:g} m = {n * dx_m:g} m, outside the sensible "
+                             f"district range [{lo:g}, {hi:g}] m")
 
 
 class ErrorCode(str, enum.Enum):
@@ -111,11 +146,12 @@ class WindField:
             for key in ("Ux", "Uy"):
                 if key not in z.files:
                     raise ValueError(f"{path}: missing array {key!r} (found {sorted(z.files)}); need Ux, Uy, dx_m")
-            ux = np.ascontiguousarray(z["Ux"], dtype=np.float32)
-            uy = np.ascontiguousarray(z["Uy"], dtype=np.float32)
-            if ux.ndim != 2 or ux.shape[0] != ux.shape[1] or ux.shape != uy.shape:
-                raise ValueError(f"{path}: Ux {ux.shape} and Uy {uy.shape} must be equal square 2D arrays")
-            dx_m = float(z["dx_m"]) if "dx_m" in z.files else _DISTRICT_SIZE_M / ux.shape[0]
+            ux_raw, uy_raw = z["Ux"], z["Uy"]
+            n = ux_raw.shape[0] if ux_raw.ndim >= 1 and ux_raw.shape[0] > 0 else 1
+            dx_m = float(z["dx_m"]) if "dx_m" in z.files else _DISTRICT_SIZE_M / n
+            check_field_arrays(ux_raw, uy_raw, dx_m, str(path))
+            ux = np.ascontiguousarray(ux_raw, dtype=np.float32)
+            uy = np.ascontiguousarray(uy_raw, dtype=np.float32)
             p = np.ascontiguousarray(z["p"], dtype=np.float32) if "p" in z.files else None
             wind = None
             if "meta_json" in z.files:

@@ -14,6 +14,8 @@ from pathlib import Path
 
 import numpy as np
 
+from protocol.layout import DISTRICT_SIZE_M
+
 OUTCOMES = ("success", "collision", "timeout", "out_of_bounds")
 DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
 
@@ -114,14 +116,13 @@ def check_wind_field(path: str) -> None:
         kind = "holds pickled objects (not loaded: unsafe)" if "pickle" in str(e) else "is not a readable .npz"
         raise InputError(f"--wind-field {p}: {kind}; expected an npz with Ux, Uy (float, N x N, m/s) and dx_m"
                          ) from None
-    if ux.ndim != 2 or ux.shape[0] != ux.shape[1] or uy.shape != ux.shape:
-        raise InputError(f"--wind-field {p}: Ux {ux.shape} and Uy {uy.shape} must be the same N x N grid")
-    if not (np.issubdtype(ux.dtype, np.floating) and np.issubdtype(uy.dtype, np.floating)):
-        raise InputError(f"--wind-field {p}: Ux / Uy must be floating point, got {ux.dtype} / {uy.dtype}")
-    if not (np.isfinite(ux).all() and np.isfinite(uy).all()):
-        raise InputError(f"--wind-field {p}: Ux / Uy hold NaN or infinite values")
-    if dx is not None and not (math.isfinite(dx) and dx > 0):
-        raise InputError(f"--wind-field {p}: dx_m must be a positive number of metres, got {dx}")
+    from protocol.schemas import FieldFileError, check_field_arrays
+
+    n = ux.shape[0] if ux.ndim >= 1 and ux.shape[0] > 0 else 1
+    try:
+        check_field_arrays(ux, uy, dx if dx is not None else DISTRICT_SIZE_M / n, f"--wind-field {p}")
+    except FieldFileError as e:
+        raise InputError(str(e)) from None
 
 
 def validate_inputs(args: argparse.Namespace) -> None:
