@@ -34,6 +34,7 @@ import sys
 import time
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -55,7 +56,7 @@ class SensitivityConfig:
 def rel_l2_common(ax: np.ndarray, ay: np.ndarray, bx: np.ndarray, by: np.ndarray, air: np.ndarray) -> float:
     """||a - b|| / ||b|| of the vector field over the ``air`` mask."""
     e = np.hypot(ax - bx, ay - by)[air]
-    return float(np.linalg.norm(e) / max(np.linalg.norm(np.hypot(bx, by)[air]), 1e-12))
+    return float(np.linalg.norm(e) / max(float(np.linalg.norm(np.hypot(bx, by)[air])), 1e-12))
 
 
 def shifted_layout(layout, rng: np.random.Generator, dx_m: float, cells: int):
@@ -173,7 +174,8 @@ def main(argv: list[str] | None = None) -> int:
 
     names = [f"angle+{d:g}deg" for d in cfg.angle_deg] + ([] if cfg.quick else ["shift"]) \
         + (["window2x"] if cfg.window else [])
-    out = {f"{n}_{k}_mean": mean(f"{n}_{k}") for n in names for k in ("truth_change", "surrogate_change")}
+    out: dict[str, Any] = {f"{n}_{k}_mean": mean(f"{n}_{k}") for n in names
+                           for k in ("truth_change", "surrogate_change")}
     out |= {f"{n}_{k}_mean_all": mean(f"{n}_{k}", True) for n in names if n.startswith("angle")
             for k in ("truth_change", "surrogate_change")}
     out |= {"surrogate_rel_l2_mean": mean("surrogate_rel_l2"), "layouts": len(rows), "rows": rows,

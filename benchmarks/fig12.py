@@ -21,6 +21,7 @@ real (OpenFOAM) wind.
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import os
 import subprocess
@@ -43,7 +44,7 @@ class Fig12Config:
     phase1: str = "runs/fig12/phase1/latest.pt"
     runs_dir: str = "runs/fig12"
     iterations: int = 600              # phases 2-4, per run
-    schedule: tuple[int, int] = (150, 150)   # iterations of phase 2 and phase 3; phase 4 gets the rest
+    schedule: tuple[int, ...] = (150, 150)   # iterations of phase 2 and phase 3; phase 4 gets the rest
     seed: int = 1
     episodes: int = 10                 # per (test case, speed) in the OpenFOAM flights
     manhattan_episodes: int = 25
@@ -94,7 +95,7 @@ def train_both(cfg: Fig12Config) -> float:
         log = (ROOT / cfg.runs_dir / f"{model}.log").open("a")
         pin = {cpus[k % len(cpus)]}
         procs.append((model, subprocess.Popen(cmd, cwd=ROOT, stdout=log, stderr=subprocess.STDOUT,
-                                              preexec_fn=lambda p=pin: os.sched_setaffinity(0, p)), log))
+                                              preexec_fn=functools.partial(os.sched_setaffinity, 0, pin)), log))
         print(f"fig12: training {model} on CPU {sorted(pin)}: {' '.join(cmd[2:])}")
     for model, p, log in procs:
         rc = p.wait()

@@ -47,7 +47,8 @@ class FlightResult:
 
 
 def _layout_files(cases: list[FlightCase], folder: Path) -> list[str]:
-    paths, seen = [], {}
+    paths: list[str] = []
+    seen: dict[int, str] = {}
     for c in cases:
         key = id(c.layout)
         if key not in seen:

@@ -123,20 +123,20 @@ def main(argv: list[str] | None = None) -> int:
                             break
                     for kind, replies in flight:
                         got = [r for r in replies]
-                        ok = [r for r in got if r.ok is not None]
+                        ok = [r.ok for r in got if r.ok is not None]
                         if not got:
-                            res = "no_reply"
+                            outcome = "no_reply"
                         elif not ok:
-                            res = "client_timeout"
+                            outcome = "client_timeout"
                         else:
                             try:
-                                m = decode(ok[0].ok.payload.to_bytes())
-                                res = f"error:{m.code.value}" if isinstance(m, ErrorReply) else (
+                                m = decode(ok[0].payload.to_bytes())
+                                outcome = f"error:{m.code.value}" if isinstance(m, ErrorReply) else (
                                     "valid_field" if isinstance(m, WindFieldReply) else f"valid:{type(m).__name__}")
                             except CodecError:
-                                res = "undecodable_reply"
-                        outcomes[res] += 1
-                        by_kind.setdefault(kind, Counter())[res] += 1
+                                outcome = "undecodable_reply"
+                        outcomes[outcome] += 1
+                        by_kind.setdefault(kind, Counter())[outcome] += 1
                     sent += len(flight)
                     if sent % 1000 < cfg.window:
                         rss[f"after_{sent}"] = rss_kb(pid)

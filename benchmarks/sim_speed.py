@@ -123,6 +123,8 @@ def _camera_error(cfg: SimConfig, steps: int) -> dict[str, float]:
     try:
         core.reset(np.arange(cfg.num_envs))
         rng = np.random.default_rng(cfg.seed)
+        slots: float   # compare_to_oracle's counts are typed float
+        nbox: float
         errs, wrong, slots, nbox = [], 0.0, 0, 0
         for _ in range(steps):
             _, term, trunc, _ = core.step(_pilot(core.pos, core.target, rng.standard_normal((cfg.num_envs, 3))))

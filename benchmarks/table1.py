@@ -26,7 +26,7 @@ import sys
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any, Callable, cast
 
 import numpy as np
 
@@ -101,7 +101,9 @@ def precision_and_time(cfg: Table1Config) -> tuple[dict[str, Any], dict[str, flo
                      "manhattan": {c.name: _accuracy([fn(c.layout, unit(c))], [c], cfg.strong_factor) for c in man}}
         k = max(1, cfg.timing_cases // (4 if name == "superposition" else 1))
         timed = test[: min(k, len(test))]
-        ms[name] = float(np.median([_median_ms(lambda c=c, fn=fn, unit=unit: fn(c.layout, unit(c)), 3) for c in timed]))
+        ms[name] = float(np.median([
+            _median_ms(cast(Callable[[], Any], lambda c=c, fn=fn, unit=unit: fn(c.layout, unit(c))), 3)
+            for c in timed]))
     walls = [c.wall_time_s for c in cases if np.isfinite(c.wall_time_s)]
     man_walls = [c.wall_time_s for c in man if np.isfinite(c.wall_time_s)]
     ms["openfoam"] = 1e3 * float(np.median(walls)) if walls else float("nan")

@@ -39,7 +39,7 @@ import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable
+from typing import Any, Callable
 
 import numpy as np
 
@@ -98,6 +98,7 @@ class ServerProcess:
         pin = (lambda: os.sched_setaffinity(0, cpus)) if cpus else None
         self.proc = subprocess.Popen(self.cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                                      preexec_fn=pin)
+        assert self.proc.stdout is not None and self.proc.stderr is not None   # both are PIPEs
         line = self.proc.stdout.readline()
         if not line.startswith('{"event": "ready"'):
             try:
@@ -161,7 +162,7 @@ def _real_sim_row(cfg: BenchConfig, client: WindClient, wire_model: str, model_m
     step_s = (time.perf_counter() - t0) / 20
     probe.close()
     steps = max(2, int(np.ceil(ratio * model_ms / 1e3 / step_s)))
-    res = {}
+    res: dict[str, dict[str, Any]] = {}
     for kind in ("compute_only", "sequential", "parallel"):
         wind = UniformWind() if kind == "compute_only" else ProtocolWind(
             client, TransferConfig(model=wire_model, timeout_s=60.0), prefetch=(kind == "parallel"))
@@ -185,7 +186,7 @@ def _real_sim_row(cfg: BenchConfig, client: WindClient, wire_model: str, model_m
                        f"({1e3 * step_s:.2f} ms per step)", "modes": res}
 
 
-def _run_mode(kind: str, client: WindClient | None, cfg: BenchConfig, rl: RLSide, model: str) -> dict:
+def _run_mode(kind: str, client: WindClient, cfg: BenchConfig, rl: RLSide, model: str) -> dict:
     draw = _draw_fn(cfg.seed)
     ids = list(range(cfg.num_envs))
     tcfg = TransferConfig(model=model, timeout_s=60.0)
@@ -307,6 +308,7 @@ def _rtt(cfg: BenchConfig) -> list[dict]:
                             r = client.solve_request(lay, wind, "uniform", include_p=True, n=n)
                             t0 = time.perf_counter()
                             rep = client.submit(r).result()
+                            assert isinstance(rep, WindFieldReply)   # a SolveRequest is answered with a field
                             rep.to_field(wind)
                             ts.append(1e3 * (time.perf_counter() - t0))
                             cms.append(rep.compute_ms)

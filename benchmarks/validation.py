@@ -99,7 +99,7 @@ def _fields(items: list[tuple[FlightCase, Any]], model: Any) -> dict[str, list[W
 
 def rel_l2(a: WindField, b: WindField) -> float:
     e = np.hypot(a.ux - b.ux, a.uy - b.uy)
-    return float(np.linalg.norm(e) / max(np.linalg.norm(np.hypot(b.ux, b.uy)), 1e-9))
+    return float(np.linalg.norm(e) / max(float(np.linalg.norm(np.hypot(b.ux, b.uy))), 1e-9))
 
 
 def fly_all(items: list[tuple[FlightCase, Any]], fields: dict[str, list[WindField]], episodes: int,

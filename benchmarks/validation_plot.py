@@ -14,7 +14,7 @@ COLOURS = {"success": "#ff2d95", "collision": "red", "timeout": "orange", "out_o
 def _rows(items: list, fields: dict, res: dict) -> list[tuple[Any, dict, dict]]:
     """(FlightCase, {field kind: WindField}, {(pilot, kind): [trajectory]}) for the cases that have trajectories."""
     rows = []
-    e_of = {}
+    e_of: dict[int, None] = {}
     for t in res["policy", "cfd"].trajectories:
         e_of.setdefault(t["env"], None)
     per_case = max(1, len(res["policy", "cfd"].records) // max(len(items), 1))

@@ -96,7 +96,8 @@ def region_labels(solid: np.ndarray, wind: WindCondition) -> np.ndarray:
     lab[near] = LABEL_WALL
     edge = np.zeros(s.shape, dtype=np.uint8)
     sides = side_types(wind)
-    rows = {"west": (slice(None), 0), "east": (slice(None), -1), "south": (0, slice(None)), "north": (-1, slice(None))}
+    rows: dict[str, tuple[int | slice, int | slice]] = {
+        "west": (slice(None), 0), "east": (slice(None), -1), "south": (0, slice(None)), "north": (-1, slice(None))}
     for kind, val in (("outlet", LABEL_OUTLET), ("inlet", LABEL_INLET)):  # inlet written last: wins at corners
         for side, t in sides.items():
             if t == kind:

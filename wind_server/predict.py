@@ -70,6 +70,9 @@ def main(argv: list[str] | None = None) -> int:
             fields = model.predict([c[1] for c in chunk], [c[2] for c in chunk])
             model_ms += model.last_model_ms
             for (name, _, _), fld in zip(chunk, fields):
+                if fld.p is None:
+                    raise RuntimeError(f"{name}: the model returned no pressure field; predict needs a model "
+                                       "that predicts p (the surrogate does)")
                 tmp = a.out_dir / f".{name}.tmp.npz"
                 np.savez(tmp, Ux=fld.ux, Uy=fld.uy, p=fld.p, dx_m=np.float64(fld.dx_m))
                 tmp.replace(a.out_dir / f"{name}.npz")

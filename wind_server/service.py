@@ -157,9 +157,9 @@ class WindService:
                 fields = self.backend.compute([j.layout for j in group], [j.wind for j in group], n, include_p)
                 if len(fields) != len(group):
                     raise RuntimeError(f"backend returned {len(fields)} fields for {len(group)} cases")
-                for f in fields:
-                    if f.ux.shape != (n, n) or f.uy.shape != (n, n):
-                        raise RuntimeError(f"backend returned a {f.ux.shape} field for a {n} x {n} request")
+                for fld in fields:
+                    if fld.ux.shape != (n, n) or fld.uy.shape != (n, n):
+                        raise RuntimeError(f"backend returned a {fld.ux.shape} field for a {n} x {n} request")
                 results: list[tuple[WindField | None, str]] = [(f, "") for f in fields]
             except Exception as e:  # noqa: BLE001 - a model failure is answered as model_error; we stay up
                 log.exception("backend %s failed on a batch of %d", self.backend.name, len(group))

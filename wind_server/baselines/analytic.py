@@ -107,7 +107,7 @@ def analytic_field(layout: Layout, wind: WindCondition, n: int = 128,
 def rel_l2(field_ux: np.ndarray, field_uy: np.ndarray, ux: np.ndarray, uy: np.ndarray, air: np.ndarray) -> float:
     """Relative L2 of a velocity field against the truth over air cells."""
     e = np.hypot(field_ux - ux, field_uy - uy)[air]
-    return float(np.linalg.norm(e) / max(np.linalg.norm(np.hypot(ux, uy)[air]), 1e-12))
+    return float(np.linalg.norm(e) / max(float(np.linalg.norm(np.hypot(ux, uy)[air])), 1e-12))
 
 
 def fit(cases: list, iters: int = 300, seed: int = 0) -> tuple[AnalyticParams, float]:

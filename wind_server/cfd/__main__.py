@@ -111,8 +111,8 @@ def cmd_generate(args: argparse.Namespace) -> int:
                       "failed": len(failures), "out": str(out)}))
     if failures:
         print(f"{len(failures)} case(s) failed; their folders are kept under {work}:", file=sys.stderr)
-        for f in failures:
-            print("  " + f.splitlines()[0], file=sys.stderr)
+        for msg in failures:
+            print("  " + msg.splitlines()[0], file=sys.stderr)
         return 1
     return 0
 
@@ -201,7 +201,7 @@ def main(argv: list[str] | None = None) -> int:
     g.add_argument("--tag", default="gen", help="tag stored in meta_json (default 'gen')")
     common(g)
     r = sub.add_parser("reproduce", help="rebuild stored cases and compare the velocity")
-    r.add_argument("cases", nargs="+", help="case npz files (e.g. ../shared/datasets/openfoam-urans-128/...)")
+    r.add_argument("cases", nargs="+", help="case npz files (e.g. data/cfd/openfoam-urans-128/case_SSSSSSS.npz)")
     r.add_argument("--results", default="results/cfd_reproduction.json")
     r.add_argument("--tolerance", type=float, default=0.03, help="relative L2 tolerance of the velocity")
     r.add_argument("--save-dir", default=None, help="also save the reproduced npz files here")

@@ -1,8 +1,8 @@
-"""The one configuration of the OpenFOAM ground-truth generator (the recipe of ../shared/datasets/README.md).
+"""The one configuration of the OpenFOAM ground-truth generator (the recipe: wind_server/cfd/README.md).
 
 Every number here is part of the data set's definition: changing the margin, the grid or the averaging window
-changes the fields by more than the statistical noise (see ../shared/notes/openfoam.md). ``steps_scale`` shortens
-the run (steady chunk and cap, URANS spin-up and averaging) for tests only; data sets use 1.0.
+changes the fields by more than the statistical noise (the pipeline: wind_server/cfd/README.md). ``steps_scale``
+shortens the run (steady chunk and cap, URANS spin-up and averaging) for tests only; data sets use 1.0.
 """
 
 from __future__ import annotations

@@ -135,7 +135,7 @@ def reproduce(case_npz: str | Path, cfg: CfdConfig, work_root: str | Path, save_
     """Rebuild a stored case from its ``layout_json`` and ``meta_json`` angle/speed/grid and compare."""
     ref, lj, meta = load_case(case_npz)
     layout, _ = Layout.from_json_dict(lj)
-    n = int(meta.get("n", ref["Ux"].shape[0]))
+    n = int(meta.get("n", int(ref["Ux"].shape[0])))
     speed = float(meta.get("speed_ms", meta.get("speed", cfg.speed_ms)))
     angle = float(meta["angle_deg"])
     # cases made by this generator carry their settings; the shared ones use the defaults (the README recipe)

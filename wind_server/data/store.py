@@ -106,7 +106,7 @@ def reynolds_check(cases: list[Case]) -> list[dict]:
             du = np.hypot(c.ux - ref.ux, c.uy - ref.uy)[air]
             rel = float(np.linalg.norm(du) / np.linalg.norm(np.hypot(ref.ux, ref.uy)[air]))
             pa, pb = ref.p[air] - ref.p[air].mean(), c.p[air] - c.p[air].mean()
-            rel_p = float(np.linalg.norm(pa - pb) / max(np.linalg.norm(pa), 1e-12))
+            rel_p = float(np.linalg.norm(pa - pb) / max(float(np.linalg.norm(pa)), 1e-12))
             rows.append({"case": c.name, "angle_deg": c.wind.angle_deg, "speed_ms": c.wind.speed_ms,
                          "ref_speed_ms": ref.wind.speed_ms, "rel_l2_u_over_uin": rel,
                          "rel_l2_p_over_uin2_mean_removed": rel_p})

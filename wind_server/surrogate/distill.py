@@ -22,7 +22,7 @@ import argparse
 import json
 import sys
 from pathlib import Path
-from typing import Sequence
+from typing import Sequence, cast
 
 import numpy as np
 import torch
@@ -71,7 +71,8 @@ def predict_ensemble_tta(models: Sequence[Surrogate], layout: Layout, wind: Wind
     """(3, N, N): the mean of :func:`predict_tta` over ``models`` (an ensemble of symmetry-averaged teachers)."""
     if not models:
         raise ValueError("predict_ensemble_tta needs at least one model")
-    return (sum(predict_tta(m, layout, wind).astype(np.float64) for m in models) / len(models)).astype(np.float32)
+    return (cast(np.ndarray, sum(predict_tta(m, layout, wind).astype(np.float64) for m in models))
+            / len(models)).astype(np.float32)
 
 
 def pseudo_cases(model: Surrogate | Sequence[Surrogate], n: int, seed0: int = SEED0,

@@ -3,7 +3,7 @@
     s = Surrogate.load("checkpoints/wind_surrogate.pt")
     fields = s.predict([layout_a, layout_b], [wind_a, wind_b])     # list[WindField], m/s, [iy, ix]
 
-Speed enters by Reynolds independence (checked on data, see ../shared/datasets/README.md and
+Speed enters by Reynolds independence (checked on data, see wind_server/surrogate/README.md and
 ``python -m wind_server.data.store reynolds``): the network predicts u/U_in and p/U_in^2, which are multiplied by
 ``speed_ms`` and ``speed_ms**2``. The grid is the model's N (128): dx = district_size_m / N. Geometry is scaled by
 the district size, so another district size is accepted (the training data are all 914.4 m).
@@ -58,7 +58,7 @@ class Surrogate:
 
     def __init__(self, net: SurrogateNet, n: int = GRID_N, source: str = "", freeze: bool = True,
                  precision: str = "auto") -> None:
-        self.net = net.eval().to(memory_format=torch.channels_last)
+        self.net = net.eval().to(memory_format=torch.channels_last)  # type: ignore[call-overload]  # torch stubs omit memory_format
         self.n = n
         self.source = source
         self.precision = resolve_precision(precision)

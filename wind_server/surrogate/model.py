@@ -109,6 +109,11 @@ class SurrogateNet(nn.Module):
     """:class:`UNet` with the input/output normalisation as buffers: takes raw geometry channels, returns
     (B, 3, N, N) u_x/U_in, u_y/U_in, p/U_in^2, zero where ``air`` is 0."""
 
+    in_mean: torch.Tensor        # buffers, registered in __init__
+    in_std: torch.Tensor
+    out_std: torch.Tensor
+    _label_values: torch.Tensor
+
     def __init__(self, cfg: ModelConfig) -> None:
         super().__init__()
         if cfg.label_encoding not in ("onehot", "scaled"):

@@ -19,6 +19,7 @@ import sys
 import time
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import torch
@@ -78,7 +79,7 @@ def evaluate(net: SurrogateNet, x: torch.Tensor, y: torch.Tensor, air: torch.Ten
     return torch.cat(out).numpy()
 
 
-def _select(cases: list[Case], names: list[str]) -> list[Case]:
+def _select(cases: list[Case], names: list[list[Any]]) -> list[Case]:
     by = {(c.name, c.wind.speed_ms): c for c in cases}
     missing = [n for n in names if tuple(n) not in by]
     if missing:
@@ -176,7 +177,7 @@ def train(tcfg: TrainConfig, mcfg: ModelConfig, resume: bool, ckpt: Path, state_
         net.load_state_dict(torch.load(tcfg.init_from, weights_only=True)["state_dict"])   # its normalisation too
     elif state is None:
         net.set_normalisation(*_normalisation(xtr, ytr, atr, mcfg.channels))
-    net = net.to(memory_format=torch.channels_last)
+    net = net.to(memory_format=torch.channels_last)  # type: ignore[call-overload]  # torch stubs omit memory_format
     opt = torch.optim.AdamW(net.parameters(), lr=tcfg.lr, weight_decay=tcfg.weight_decay)
     steps_per_epoch = math.ceil(xtr.shape[0] / tcfg.batch_size)
     total = (tcfg.epochs - sched_start) * steps_per_epoch
