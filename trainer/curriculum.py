@@ -42,6 +42,13 @@ class PhaseTask:
     speed_range_ms: tuple[float, float]
 
 
+def phase_needs_wind(phase: int) -> bool:
+    """Phases 2-4 fly in wind: the env needs a wind source (the trainer rebuilds it with one at the boundary)."""
+    if not 1 <= phase <= 4:
+        raise ValueError(f"phase must be 1..4, got {phase}")
+    return phase >= 2
+
+
 def task_for_phase(phase: int, iteration_in_phase: int, cfg: CurriculumConfig) -> PhaseTask:
     """The task of ``phase`` (1..4) at its ``iteration_in_phase``-th iteration."""
     lo, hi = cfg.speed_range_ms

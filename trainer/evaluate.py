@@ -54,7 +54,6 @@ __all__ = ["EVAL_LAYOUT_SEED0", "OUTCOMES", "ExpertPilot", "InputError", "evalua
 def load_actor(checkpoint: str | Path, obs: Any) -> tuple[PaperLSTMPolicy, TrainConfig]:
     """The actor of a training checkpoint (its config from the checkpoint's ``infos``), in eval mode. Loaded with
     ``weights_only=True``: a checkpoint can hold tensors and plain containers only, never code to run."""
-    import torch
 
     from trainer.model import PaperLSTMPolicy
 
@@ -62,11 +61,9 @@ def load_actor(checkpoint: str | Path, obs: Any) -> tuple[PaperLSTMPolicy, Train
     if not path.is_file():
         raise FileNotFoundError(f"checkpoint {path} not found; train one (python -m trainer.main) or pass "
                                 "--checkpoint")
-    try:
-        ck = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as e:  # noqa: BLE001  (torch raises many kinds; all mean: not a safe policy checkpoint)
-        raise ValueError(f"checkpoint {path} cannot be loaded safely ({type(e).__name__}: "
-                         f"{str(e).splitlines()[0][:200]}); use a checkpoint written by trainer.train") from None
+    from trainer.checkpoint import read_checkpoint
+
+    ck = read_checkpoint(path, map_location="cpu")        # CheckpointError (a ValueError) names the file
     infos = ck.get("infos") or {}
     if "train_config" not in infos:
         raise ValueError(f"{path} has no infos['train_config']; it was not written by trainer.train")

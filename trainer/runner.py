@@ -27,6 +27,7 @@ from rsl_rl.runners import OnPolicyRunner
 from rsl_rl.utils import check_nan
 from tqdm import tqdm
 
+from trainer.checkpoint import read_checkpoint
 from trainer.config import TrainConfig, save_json_atomic
 from trainer.curriculum import Curriculum, PhaseTask
 from trainer.outcomes import OutcomeCounter
@@ -107,13 +108,20 @@ class CurriculumRunner(OnPolicyRunner):
         saved = self.alg.save()
         saved["iter"] = self.current_learning_iteration
         saved["infos"] = infos
-        torch.save(saved, tmp)
+        with open(tmp, "wb") as f:       # one file holds everything a resume needs; never half-written
+            torch.save(saved, f)
+            f.flush()
+            os.fsync(f.fileno())
         os.replace(tmp, path)
         save_json_atomic(Path(path).with_suffix(".json"), {"iteration": self.current_learning_iteration, **infos})
 
     def load(self, path: str, load_cfg: dict | None = None, strict: bool = True,
              map_location: str | None = None) -> dict:
-        infos = super().load(path, load_cfg, strict, map_location)
+        """rsl-rl's ``OnPolicyRunner.load`` with ``torch.load(weights_only=True)`` (trainer/checkpoint.py)."""
+        loaded = read_checkpoint(path, map_location)
+        if self.alg.load(loaded, load_cfg, strict):
+            self.current_learning_iteration = int(loaded["iter"])
+        infos = loaded.get("infos") or {}
         if infos and "curriculum" in infos:
             self.curriculum.load_state_dict(infos["curriculum"])
         return infos

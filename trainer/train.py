@@ -29,8 +29,9 @@ from typing import TYPE_CHECKING, Any
 
 import torch
 
+from trainer.checkpoint import CheckpointError, checkpoint_meta, truncate_metrics
 from trainer.config import TrainConfig, WindConfig, quick_config, save_json_atomic
-from trainer.curriculum import PhaseTask
+from trainer.curriculum import PhaseTask, phase_needs_wind, task_for_phase
 from trainer.envs import DEFAULT_ENDPOINT, WindLink, make_env, make_sim_config, repo_root
 from trainer.runner import LATEST, CurriculumRunner, StopRequested, snapshot_name
 
@@ -69,6 +70,9 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     ap.add_argument("--phase-iterations", default=None,
                     help="N1,N2,N3: a fixed schedule (phase k lasts Nk iterations) instead of the success "
                          "thresholds; also applies to a resumed run")
+    ap.add_argument("--advance-success", default=None,
+                    help="A,B,C: success thresholds for phases 1->2, 2->3, 3->4 over the curriculum window; also "
+                         "applies to a resumed run (which otherwise keeps its checkpoint's thresholds)")
     ap.add_argument("--start-phase", type=int, choices=(1, 2, 3, 4), default=None)
     ap.add_argument("--imitation-iterations", type=int, default=None,
                     help="DAgger warm-start iterations before PPO (new runs; 0 = pure PPO as in the paper)")
@@ -87,7 +91,10 @@ def resolve_config(args: argparse.Namespace) -> tuple[TrainConfig, Path, Path | 
         resume_path = Path(args.resume_from) if args.resume_from else run_dir / LATEST
         if not resume_path.is_file():
             raise SystemExit(f"error: --resume: no checkpoint at {resume_path}; train without --resume first")
-        meta = json.loads(resume_path.with_suffix(".json").read_text())
+        try:
+            meta = checkpoint_meta(resume_path)
+        except CheckpointError as e:
+            raise SystemExit(f"error: --resume: {e}") from None
         cfg = TrainConfig.from_json_dict(meta["train_config"])
     else:
         if (run_dir / LATEST).exists():
@@ -132,6 +139,14 @@ def resolve_config(args: argparse.Namespace) -> tuple[TrainConfig, Path, Path | 
             raise SystemExit(f"error: --phase-iterations: need 3 positive counts, got {args.phase_iterations!r}")
         changes["curriculum"] = dataclasses.replace(changes.get("curriculum", cfg.curriculum),
                                                     fixed_phase_iterations=sched)
+    if args.advance_success is not None:
+        try:
+            thr = tuple(float(v) for v in args.advance_success.split(","))
+        except ValueError:
+            raise SystemExit(f"error: --advance-success: expected A,B,C, got {args.advance_success!r}") from None
+        if len(thr) != 3 or not all(0.0 <= t <= 1.0 for t in thr):
+            raise SystemExit(f"error: --advance-success: need 3 success rates in [0, 1], got {args.advance_success!r}")
+        changes["curriculum"] = dataclasses.replace(changes.get("curriculum", cfg.curriculum), advance_success=thr)
     if args.start_phase is not None and resume_path is None:
         changes["curriculum"] = dataclasses.replace(changes.get("curriculum", cfg.curriculum),
                                                     start_phase=args.start_phase)
@@ -146,7 +161,7 @@ def export_policy(run_dir: Path, dest: str = POLICY_PATH) -> Path:
     tmp = dst.with_name(dst.name + ".tmp")
     shutil.copyfile(src, tmp)
     tmp.replace(dst)
-    meta = json.loads(src.with_suffix(".json").read_text())
+    meta = checkpoint_meta(src)
     meta["exported_from"] = str(run_dir / LATEST)
     log = run_dir / "metrics.jsonl"
     if log.exists():
@@ -176,7 +191,7 @@ def learning_check(run_dir: Path, cfg: TrainConfig, episodes: int = QUICK_CHECK_
     from trainer.eval_cli import parse_args as eval_args
     from trainer.evaluate import evaluate
 
-    final = int(json.loads((run_dir / LATEST).with_suffix(".json").read_text())["iteration"])
+    final = int(checkpoint_meta(run_dir / LATEST)["iteration"])
     points = [(0, run_dir / INITIAL)] + [(n, run_dir / snapshot_name(n)) for n in cfg.snapshot_iterations
                                          if n < final and (run_dir / snapshot_name(n)).exists()]
     points.append((final, run_dir / LATEST))
@@ -205,7 +220,7 @@ def header(cfg: TrainConfig, run_dir: Path, resume_path: Path | None, args: argp
     c = cfg.curriculum
     start = 0
     if resume_path is not None:
-        start = int(json.loads(Path(resume_path).with_suffix(".json").read_text())["iteration"])
+        start = int(checkpoint_meta(resume_path)["iteration"])
     n_dagger = max(0, cfg.imitation.iterations - start)
     total = cfg.max_iterations - start if args.iterations is None else min(args.iterations, cfg.max_iterations - start)
     samples = cfg.num_envs * cfg.num_steps_per_env
@@ -233,10 +248,6 @@ def header(cfg: TrainConfig, run_dir: Path, resume_path: Path | None, args: argp
     return "\n".join(lines)
 
 
-def _needs_wind(phase: int) -> bool:
-    return phase >= 2
-
-
 def run(args: argparse.Namespace) -> int:
     cfg, run_dir, resume_path = resolve_config(args)
     torch.set_num_threads(cfg.torch_threads)
@@ -244,6 +255,10 @@ def run(args: argparse.Namespace) -> int:
     run_dir.mkdir(parents=True, exist_ok=True)
     save_json_atomic(run_dir / "train_config.json", cfg.to_json_dict())
     print(header(cfg, run_dir, resume_path, args), flush=True)
+    if resume_path is not None:      # iterations after the checkpoint run again: their old metrics lines go
+        dropped = truncate_metrics(run_dir / "metrics.jsonl", int(checkpoint_meta(resume_path)["iteration"]))
+        if dropped:
+            print(f"resume: dropped {dropped} metrics line(s) after the checkpoint's iteration (they run again)")
     t_start = time.monotonic()
     deadline = None if args.max_minutes is None else t_start + 60.0 * args.max_minutes
     remaining = args.iterations
@@ -256,7 +271,7 @@ def run(args: argparse.Namespace) -> int:
                 # phase of the checkpoint (or the config's start phase) decides whether wind is needed
                 phase = cfg.curriculum.start_phase
                 if ckpt is not None:
-                    meta = json.loads(Path(ckpt).with_suffix(".json").read_text())
+                    meta = checkpoint_meta(ckpt)      # the .pt itself: never a stale .json
                     phase = int(meta["curriculum"]["phase"])
                     done_its = int(meta["iteration"])
                 else:
@@ -268,7 +283,7 @@ def run(args: argparse.Namespace) -> int:
                     print(f"nothing to do: iteration {done_its} of max_iterations {cfg.max_iterations}")
                     break
                 wind_src = None
-                if _needs_wind(phase):
+                if phase_needs_wind(phase):
                     if link is None:
                         link = WindLink(cfg.wind.model, args.wind_endpoint, cfg.wind.start_server,
                                         log_path=str(run_dir / "wind_server.log"),
@@ -279,7 +294,6 @@ def run(args: argparse.Namespace) -> int:
                               f"({'started here' if link.started_server else 'already running'}), "
                               f"transfer {cfg.wind.transfer}")
                     wind_src = link.source(prefetch=cfg.wind.transfer == "prefetch")
-                from trainer.curriculum import task_for_phase
                 sim_cfg = make_sim_config(cfg.num_envs, cfg.seed + done_its, task_for_phase(phase, 0, cfg.curriculum),
                                           wind_source="none", overrides=cfg.sim_overrides)
                 env = make_env(sim_cfg, wind=wind_src, shield=cfg.shield)
@@ -303,7 +317,7 @@ def run(args: argparse.Namespace) -> int:
                             return True
                         if args.stop_at_phase is not None and runner.curriculum.phase >= args.stop_at_phase:
                             return True
-                        return _needs_wind(runner.curriculum.phase) != _needs_wind(start_phase)
+                        return phase_needs_wind(runner.curriculum.phase) != phase_needs_wind(start_phase)
 
                     n = runner.train(left, stop=stop, progress=not args.no_progress, should_stop=should_stop)
                 finally:
@@ -322,7 +336,7 @@ def run(args: argparse.Namespace) -> int:
                     print(f"--max-minutes reached: stopped after iteration {runner.current_learning_iteration}; "
                           f"continue with: python -m trainer.train --resume --run-dir {run_dir}")
                     break
-                if _needs_wind(runner.curriculum.phase) == _needs_wind(start_phase):
+                if phase_needs_wind(runner.curriculum.phase) == phase_needs_wind(start_phase):
                     break  # finished the requested iterations
                 print(f"phase {runner.curriculum.phase}: rebuilding the env with wind")
         except KeyboardInterrupt:
@@ -331,7 +345,7 @@ def run(args: argparse.Namespace) -> int:
             if link is not None:
                 link.close()
     if (run_dir / LATEST).exists():
-        meta = json.loads((run_dir / LATEST).with_suffix(".json").read_text())
+        meta = checkpoint_meta(run_dir / LATEST)
         print(_json_safe({"run_dir": str(run_dir), "iteration": meta["iteration"],
                           "phase": meta["curriculum"]["phase"], "wall_s": round(time.monotonic() - t_start, 1),
                           **{k: meta["metrics"].get(k) for k in ("success_rate", "window_success_rate",

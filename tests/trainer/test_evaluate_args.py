@@ -111,6 +111,6 @@ def test_checkpoint_that_runs_code_is_refused(tmp_path: Path) -> None:
         z.writestr("evil/version", "3\n")
     from trainer.evaluate import load_actor
 
-    with pytest.raises(ValueError, match="cannot be loaded safely"):
+    with pytest.raises(ValueError, match="refused"):
         load_actor(ck, obs=None)
     assert not marker.exists()
