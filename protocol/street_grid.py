@@ -25,6 +25,7 @@ from typing import Any
 
 import numpy as np
 
+from protocol.dataclass_cli import add_dataclass_args, dataclass_from_args
 from protocol.layout import DISTRICT_SIZE_M, FT_TO_M, Layout, LayoutError, WindCondition
 
 
@@ -116,16 +117,10 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m protocol.street_grid", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--out", required=True, help="layout JSON to write (e.g. data/manhattan/manhattan.json)")
-    defaults = StreetGridConfig()
-    for name in ("block_x_ft", "block_y_ft", "avenue_ft", "street_ft", "origin_x_ft", "origin_y_ft",
-                 "district_ft", "grid_north_offset_deg"):
-        p.add_argument("--" + name.replace("_", "-"), type=float, default=getattr(defaults, name))
-    p.add_argument("--height-seed", type=int, default=defaults.height_seed)
+    flags = add_dataclass_args(p, StreetGridConfig)
     a = p.parse_args(argv)
     try:
-        cfg = StreetGridConfig(**{k: getattr(a, k) for k in ("block_x_ft", "block_y_ft", "avenue_ft", "street_ft",
-                                                                "origin_x_ft", "origin_y_ft", "district_ft",
-                                                                "grid_north_offset_deg", "height_seed")})
+        cfg = dataclass_from_args(StreetGridConfig, a, flags)
         d = street_grid_json(cfg)
     except LayoutError as e:
         print(f"error: {e}", file=sys.stderr)

@@ -24,6 +24,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from protocol.dataclass_cli import add_dataclass_args, dataclass_from_args
 from wind_server.data.cases import Case
 from wind_server.data.dataset import build_tensors
 from wind_server.data.splits import SplitConfig, make_split, save_split
@@ -255,18 +256,18 @@ def train(tcfg: TrainConfig, mcfg: ModelConfig, resume: bool, ckpt: Path, state_
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m wind_server.surrogate.train", description=__doc__.split("\n")[0])
-    d, m = TrainConfig(), ModelConfig()
+    ap = argparse.ArgumentParser(prog="python -m wind_server.surrogate.train", description=__doc__.split("\n")[0],
+                                 formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    m = ModelConfig()
     ap.add_argument("--resume", action="store_true", help="continue the run saved in --state")
-    ap.add_argument("--epochs", type=int, default=d.epochs)
     ap.add_argument("--more-epochs", type=int, default=0,
                     help="with --resume: extend a run by this many epochs (new one-cycle schedule, half peak lr)")
-    ap.add_argument("--loss", choices=LOSSES, default=d.loss)
-    ap.add_argument("--lr", type=float, default=d.lr)
-    ap.add_argument("--batch-size", type=int, default=d.batch_size)
-    ap.add_argument("--weight-decay", type=float, default=d.weight_decay, help="AdamW decoupled weight decay")
-    ap.add_argument("--threads", type=int, default=d.threads)
-    ap.add_argument("--chunk-minutes", type=float, default=d.chunk_minutes)
+    train_flags = add_dataclass_args(ap, TrainConfig, choices={"loss": LOSSES}, helps={
+        "weight_decay": "AdamW decoupled weight decay",
+        "max_train_cases": "use at most this many training cases (0 = all; small values for tests)",
+        "train_layouts": "train on a seeded random subset of this many training layouts (validation unchanged)",
+        "pseudo": "npz of teacher-labelled districts (python -m wind_server.surrogate.distill)",
+        "init_from": "start from this checkpoint's weights and model config"})
     ap.add_argument("--base-channels", type=int, default=m.base_channels)
     ap.add_argument("--depth", type=int, default=m.depth)
     ap.add_argument("--convs-per-level", type=int, default=m.convs_per_level, help="3x3 convs per U-Net level")
@@ -275,18 +276,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--rays", action="store_true", help="add the ray-distance input channels (geometry.RAY_CHANNELS)")
     ap.add_argument("--canonical", action="store_true",
                     help="train in the canonical frame (wind turned into [0, 45] deg; one sample per case)")
-    ap.add_argument("--max-train-cases", type=int, default=0)
-    ap.add_argument("--train-layouts", type=int, default=0,
-                    help="train on a seeded random subset of this many training layouts (validation unchanged)")
-    ap.add_argument("--pseudo", default="", help="npz of teacher-labelled districts (python -m wind_server.surrogate.distill)")
-    ap.add_argument("--init-from", default="", help="start from this checkpoint's weights and model config")
     ap.add_argument("--checkpoint", type=Path, default=DEFAULT_CKPT)
     ap.add_argument("--state", type=Path, default=DEFAULT_STATE)
     ap.add_argument("--dirs", nargs="*", type=Path, default=None, help="case folders (default: shared + generated)")
     a = ap.parse_args(argv)
-    tcfg = TrainConfig(epochs=a.epochs, batch_size=a.batch_size, lr=a.lr, weight_decay=a.weight_decay, loss=a.loss,
-                       threads=a.threads, chunk_minutes=a.chunk_minutes, max_train_cases=a.max_train_cases,
-                       pseudo=a.pseudo, init_from=a.init_from, train_layouts=a.train_layouts)
+    tcfg = dataclass_from_args(TrainConfig, a, train_flags)
     if a.init_from:
         if not Path(a.init_from).is_file():
             ap.error(f"--init-from {a.init_from}: no such checkpoint")
