@@ -1,6 +1,6 @@
 """Plots: the learning curve from a run's TensorBoard logs, and trajectories over a wind map.
 
-CLI: ``python -m trainer.plots --logdir runs/train [--out results/learning_curve.png]`` reads every event file
+CLI: ``python -m trainer.plots --logdir runs/train [--out runs/train/learning_curve.png]`` reads every event file
 under ``--logdir`` (resumed chunks included; the latest value per step wins), or the shipped per-iteration
 log (``--logdir checkpoints/policy_train_log.jsonl``), and draws mean reward, the
 success / collision / timeout rates, the curriculum phase (shaded) and the per-iteration wind wait.
@@ -221,7 +221,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--logdir", default="runs/train",
                     help="run directory (TensorBoard event files, searched recursively) or a metrics .jsonl "
                          "(e.g. checkpoints/policy_train_log.jsonl, the shipped training log)")
-    ap.add_argument("--out", default="results/learning_curve.png")
+    ap.add_argument("--out", default="runs/learning_curve.png", help="PNG to write (results/ holds only the committed figures)")
     ap.add_argument("--smooth", type=int, default=10, help="moving-average window, iterations")
     args = ap.parse_args(argv)
     try:
