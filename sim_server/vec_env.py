@@ -120,6 +120,18 @@ class DistrictVecEnv(VecEnv):
             return self.pool.scenes(ids)
         return [scene_of(self._local(), int(i)) for i in ids.tolist()]
 
+    def place(self, env_ids: np.ndarray | list[int], pos_w_m: np.ndarray, target_w_m: np.ndarray | None = None,
+              ) -> TensorDict:
+        """Scenario set-up (replays, tests): drones of ``env_ids`` at ``pos_w_m`` (M, 3) at rest, with new targets
+        ``target_w_m`` (M, 3) when given; their episodes restart there. Returns the new observations.
+        In-process simulator only (``workers=1``)."""
+        core = self._local()
+        ids = np.asarray(env_ids, np.int64)
+        core.place(ids, pos_w_m, target_m=target_w_m)
+        self._obs = core.observe()
+        self.episode_length_buf[torch.from_numpy(ids)] = 0
+        return self._pack(self._obs)
+
     def _pack(self, obs: np.ndarray) -> TensorDict:
         size = self.pool.state.district_size_m if self.pool is not None else self._local().size_m
         side = size.astype(np.float32).reshape(-1, 1)

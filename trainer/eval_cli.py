@@ -64,6 +64,9 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--stochastic", action="store_true",
                     help="sample actions from the policy's Gaussian (seeded by --seed) instead of flying its mean")
     ap.add_argument("--max-episode-s", type=float, default=None, help="time limit in s (default: the training one)")
+    ap.add_argument("--feasibility", action=argparse.BooleanOptionalAction, default=True,
+                    help="replay every episode with the privileged planner (cached in runs/eval_cache) and report "
+                         "success_rate_feasible: the policy's success on the episodes the planner wins")
     ap.add_argument("--workers", type=int, default=1,
                     help="simulator worker processes (> 1 only with a local wind: --wind none|uniform or --wind-field)")
     return ap

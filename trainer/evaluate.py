@@ -28,7 +28,6 @@ import dataclasses
 import json
 import sys
 import time
-from collections import Counter
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Protocol
 
@@ -37,6 +36,8 @@ import numpy as np
 from trainer.config import ShieldConfig, TrainConfig, save_json_atomic
 from trainer.curriculum import PHASE4_CYCLE, PhaseTask
 from trainer.eval_cli import OUTCOMES, InputError, parse_args, parse_outcomes, validate_inputs
+from trainer.eval_summary import by_inlet_speed, pick_plots, split_episodes, summarize
+from trainer.feasibility import Scenario
 
 if TYPE_CHECKING:   # torch, the simulator and matplotlib load only once the inputs are checked (eval_cli)
     from tqdm import tqdm
@@ -112,22 +113,13 @@ def shield_config(choice: str, cfg: TrainConfig | None) -> ShieldConfig:
     return dataclasses.replace(base, enabled=choice == "on")
 
 
-def split_episodes(n: int, modes: tuple[str, ...]) -> dict[str, int]:
-    """Episodes per wind mode following the cycle's ratio (largest remainder), summing to ``n``."""
-    c = Counter(modes)
-    exact = {m: n * c[m] / len(modes) for m in c}
-    out = {m: int(v) for m, v in exact.items()}
-    for m in sorted(c, key=lambda m: -(exact[m] - out[m]))[: n - sum(out.values())]:
-        out[m] += 1
-    return {m: k for m, k in out.items() if k > 0}
-
-
 def run_mode(actor: Pilot, env: DistrictVecEnv | ShieldedEnv, n_episodes: int, plot_budget: int, max_steps: int,
-             bar: tqdm, stochastic: bool = False, plot_envs: set[int] | None = None,
+             bar: tqdm, stochastic: bool = False, plot_envs: set[int] | None = None, scenarios: bool = False,
              ) -> tuple[list[dict[str, Any]], list[dict[str, Any]]]:
     """Fly ``n_episodes`` (fixed quota per env); returns (episode records, trajectory records for plots).
     ``stochastic``: actions sampled from the policy's Gaussian (torch's global generator) instead of its mean.
-    ``plot_envs``: record the first episode of exactly these env ids (instead of the first ``plot_budget``)."""
+    ``plot_envs``: record the first episode of exactly these env ids (instead of the first ``plot_budget``).
+    ``scenarios``: each record also holds ``"scenario"`` (trainer.feasibility.Scenario) for a planner replay."""
     k = env.num_envs
     quota = np.array([n_episodes // k + (1 if i < n_episodes % k else 0) for i in range(k)])
     done_count = np.zeros(k, np.int64)
@@ -136,12 +128,15 @@ def run_mode(actor: Pilot, env: DistrictVecEnv | ShieldedEnv, n_episodes: int, p
     trajs: list[dict[str, Any]] = []
     live: dict[int, dict[str, Any]] = {}
     wind_of: dict[int, tuple[float, float]] = {}
+    scenario_of: dict[int, Scenario] = {}
 
     def begin(ids: list[int]) -> None:
-        """Episodes start in envs ``ids``: note their inlet; record the wanted ones' paths."""
+        """Episodes start in envs ``ids``: note their inlet (and scenario); record the wanted ones' paths."""
         st = env.privileged()
         for i, sc in zip(ids, env.scenes(ids)):
             wind_of[i] = (sc.inlet_speed_ms, sc.inlet_angle_deg)
+            if scenarios:
+                scenario_of[i] = Scenario(sc, st.start_w_m[i].copy(), st.target_w_m[i].copy())
             wanted = (i in plot_envs and done_count[i] == 0) if plot_envs is not None else (
                 len(trajs) + len(live) < plot_budget and done_count[i] < quota[i])
             if wanted:
@@ -182,6 +177,8 @@ def run_mode(actor: Pilot, env: DistrictVecEnv | ShieldedEnv, n_episodes: int, p
                 rec = {"env": int(i), "outcome": outcome, "time_s": float(log["Metrics/episode_time_s"][j]),
                        "path_m": float(log["Metrics/path_m"][j]), "reward": float(ret[i]),
                        "inlet_speed_ms": wind_of[int(i)][0], "inlet_angle_deg": wind_of[int(i)][1]}
+                if scenarios:
+                    rec["scenario"] = scenario_of[int(i)]
                 records.append(rec)
                 done_count[i] += 1
                 bar.update(1)
@@ -192,27 +189,6 @@ def run_mode(actor: Pilot, env: DistrictVecEnv | ShieldedEnv, n_episodes: int, p
             ret[ids] = 0.0
             begin([int(i) for i in ids])
     return records, trajs
-
-
-def pick_plots(trajs: list[dict[str, Any]], n: int) -> list[dict[str, Any]]:
-    """Up to ``n`` trajectories to draw, failures included: non-successes fill up to half (rounded up) of the
-    places first, then successes, then any remaining failures; each group in flight order."""
-    fail = [k for k, t in enumerate(trajs) if t["outcome"] != "success"]
-    succ = [k for k, t in enumerate(trajs) if t["outcome"] == "success"]
-    k_fail = min(len(fail), max(n - len(succ), (n + 1) // 2))
-    chosen = fail[:k_fail] + succ[: n - k_fail]
-    return [trajs[k] for k in sorted(chosen)]
-
-
-def summarize(records: list[dict[str, Any]]) -> dict[str, Any]:
-    n = len(records)
-    rate = {o: sum(r["outcome"] == o for r in records) / n if n else float("nan") for o in OUTCOMES}
-    succ = [r for r in records if r["outcome"] == "success"]
-    return {"episodes": n, "success_rate": rate["success"], "collision_rate": rate["collision"],
-            "timeout_rate": rate["timeout"], "out_of_bounds_rate": rate["out_of_bounds"],
-            "mean_reward": float(np.mean(rew)) if (rew := [r["reward"] for r in records if "reward" in r]) else None,
-            "mean_time_s": float(np.mean([r["time_s"] for r in succ])) if succ else None,
-            "mean_path_m": float(np.mean([r["path_m"] for r in succ])) if succ else None}
 
 
 def evaluate(args: argparse.Namespace) -> dict[str, Any]:
@@ -232,6 +208,7 @@ def evaluate(args: argparse.Namespace) -> dict[str, Any]:
     else:
         plan = split_episodes(args.episodes, PHASE4_CYCLE)
     plot_outcomes = parse_outcomes(args.plot_outcomes)
+    feasibility = bool(args.feasibility) and args.pilot == "policy"
     link = None
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -282,7 +259,8 @@ def evaluate(args: argparse.Namespace) -> dict[str, Any]:
                 # the first episode of every env (a failure drawn beside the successes, pick_plots), or all
                 # episodes when only some outcomes are wanted
                 budget = n_ep if plot_outcomes else (n_env if args.plots > 0 else 0)
-                recs, tr = run_mode(actor, env, n_ep, budget, max_steps, bar, args.stochastic)
+                recs, tr = run_mode(actor, env, n_ep, budget, max_steps, bar, args.stochastic,
+                                    scenarios=feasibility)
             finally:
                 env.close()
             for r in recs:
@@ -295,6 +273,13 @@ def evaluate(args: argparse.Namespace) -> dict[str, Any]:
         bar.close()
         if link is not None:
             link.close()
+    if feasibility:      # the planner replays every episode: which ones can be won at all
+        from trainer.feasibility import planner_outcomes
+
+        outcomes = planner_outcomes([r.pop("scenario") for r in records], args.max_episode_s,
+                                    batch_envs=args.num_envs, seed=args.seed)
+        for r, o in zip(records, outcomes):
+            r["planner_outcome"] = o
     summary = summarize(records)
     if plot_outcomes:
         trajs = [t for t in trajs if t["outcome"] in plot_outcomes][: args.plots]
@@ -309,10 +294,7 @@ def evaluate(args: argparse.Namespace) -> dict[str, Any]:
                               f"{t['inlet'][1]:.0f} deg, {t['outcome']}, {len(path) * 0.2:.0f} s")
     by_mode = {m: summarize([r for r in records if r["wind_mode"] == m]) for m in plan}
     from sim_server.config import DroneConfig
-    top = DroneConfig().top_airspeed_ms   # a headwind above it cannot be flown against in the open
-    by_speed = {f"{m}_inlet_{'le' if le else 'gt'}_13.4": summarize(
-        [r for r in records if r["wind_mode"] == m and (r["inlet_speed_ms"] <= top) == le])
-        for m in plan if m != "none" for le in (True, False)}
+    by_speed = by_inlet_speed(records, plan, DroneConfig().top_airspeed_ms)
     save_json_atomic(out / "eval.json", {
         **summary, "by_wind_mode": by_mode, "by_inlet_speed": by_speed, "args": vars(args), "wall_s": time.monotonic() - t0,
         "train_config": cfg.to_json_dict() if cfg else None,

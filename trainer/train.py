@@ -198,7 +198,7 @@ def learning_check(run_dir: Path, cfg: TrainConfig, episodes: int = QUICK_CHECK_
     curve = []
     for it, path in points:
         a = eval_args(["--checkpoint", str(path), "--episodes", str(episodes), "--seed", str(seed),
-                       "--wind", "none", "--num-envs", str(episodes), "--plots", "0",
+                       "--wind", "none", "--num-envs", str(episodes), "--plots", "0", "--no-feasibility",
                        "--out", str(run_dir / f"check_{path.stem}")])
         r = evaluate(a)
         curve.append({"iteration": it, "checkpoint": path.name, "success_rate": r["success_rate"],

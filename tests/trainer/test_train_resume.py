@@ -58,7 +58,8 @@ def test_evaluate_cli_emits_json_line(trained: Path, tmp_path: Path) -> None:
     assert res.returncode == 0, res.stderr[-2000:]
     last = json.loads(res.stdout.strip().splitlines()[-1])
     assert set(last) == {"episodes", "success_rate", "collision_rate", "timeout_rate", "out_of_bounds_rate",
-                         "mean_reward", "mean_time_s", "mean_path_m"}
+                         "mean_reward", "mean_time_s", "mean_path_m", "planner_success_rate", "feasible_episodes",
+                         "success_rate_feasible", "policy_wins_planner_lost"}
     assert last["episodes"] == 2
     rates = last["success_rate"] + last["collision_rate"] + last["timeout_rate"] + last["out_of_bounds_rate"]
     assert rates == pytest.approx(1.0)
