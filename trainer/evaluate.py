@@ -309,6 +309,11 @@ def main(argv: list[str] | None = None) -> int:
     except (FileNotFoundError, ValueError, RuntimeError, TimeoutError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
+    if summary.get("feasible_episodes") is not None:
+        print(f"feasibility: the planner wins {summary['feasible_episodes']} of {summary['episodes']} episodes "
+              f"({summary['planner_success_rate']:.3f}); the policy succeeds in {summary['success_rate']:.3f} of all "
+              f"and {summary['success_rate_feasible'] or 0.0:.3f} of those (eval.json: by_wind_mode, by_inlet_speed)",
+              file=sys.stderr)
     print(json.dumps(summary))
     return 0
 
