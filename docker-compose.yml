@@ -1,5 +1,8 @@
 # WindSAR services across containers. Multicast scouting does not cross Docker networks, so every service connects
-# to the zenoh router explicitly (WINDSAR_ZENOH_CONNECT) and runs in client mode.
+# to the zenoh router explicitly (WINDSAR_ZENOH_CONNECT) and runs in client mode. The router is reachable on the
+# compose network `windsar` and, from the host, on loopback only (127.0.0.1:7447); never on all interfaces.
+# Across machines: set WINDSAR_ZENOH_USER / WINDSAR_ZENOH_PASSWORD (and on the router its user dictionary) and use
+# tls/ endpoints with WINDSAR_ZENOH_TLS_* (docs/RUNNING.md); the services read them from the environment.
 # Checked with `docker-compose config` (Debian's docker-compose 1.29.2); no Docker engine runs on the dev machines.
 version: "3.8"
 
@@ -8,7 +11,8 @@ services:
     image: eclipse/zenoh:1.10.2
     command: ["-l", "tcp/0.0.0.0:7447", "--no-multicast-scouting"]
     ports:
-      - "7447:7447"
+      - "127.0.0.1:7447:7447"
+    networks: [windsar]
     restart: unless-stopped
 
   wind-server:
@@ -19,6 +23,9 @@ services:
       WINDSAR_ZENOH_MODE: client
       WINDSAR_ZENOH_CONNECT: tcp/zenoh-router:7447
       WINDSAR_ZENOH_SHM: "false"
+      WINDSAR_ZENOH_USER: ${WINDSAR_ZENOH_USER:-}
+      WINDSAR_ZENOH_PASSWORD: ${WINDSAR_ZENOH_PASSWORD:-}
+    networks: [windsar]
     depends_on:
       - zenoh-router
     healthcheck:
@@ -30,14 +37,22 @@ services:
 
   trainer:
     image: windsar:latest
-    command: ["python", "-m", "trainer.train"]
+    # the wind server is its own service: the trainer never starts one, and reaches it through the router
+    # (trainer/envs.py applies WINDSAR_ZENOH_* on top of --wind-endpoint)
+    command: ["python", "-m", "trainer.train", "--no-start-server"]
     environment:
       WINDSAR_ZENOH_MODE: client
       WINDSAR_ZENOH_CONNECT: tcp/zenoh-router:7447
       WINDSAR_ZENOH_SHM: "false"
+      WINDSAR_ZENOH_USER: ${WINDSAR_ZENOH_USER:-}
+      WINDSAR_ZENOH_PASSWORD: ${WINDSAR_ZENOH_PASSWORD:-}
+    networks: [windsar]
     depends_on:
       wind-server:
         condition: service_healthy
     volumes:
       - ./runs:/app/runs
       - ./checkpoints:/app/checkpoints
+
+networks:
+  windsar: {}

@@ -7,7 +7,12 @@ Across machines run one zenoh router per host and make every process a client of
 
 Environment variables (override the defaults, CLI flags override them):
 ``WINDSAR_ZENOH_MODE`` (peer|client|router), ``WINDSAR_ZENOH_CONNECT`` / ``WINDSAR_ZENOH_LISTEN`` (comma-separated
-endpoints; empty string = none), ``WINDSAR_ZENOH_SHM`` (1/0: zenoh shared memory for same-host messages >= 3 KB).
+endpoints; empty string = none), ``WINDSAR_ZENOH_SHM`` (1/0: zenoh shared memory for same-host messages >= 3 KB),
+``WINDSAR_ZENOH_MAX_MESSAGE_BYTES`` (largest message a link reassembles; larger ones are dropped before they are
+buffered), and across machines ``WINDSAR_ZENOH_USER`` / ``WINDSAR_ZENOH_PASSWORD`` (user/password authentication
+of every session; the accepting side also needs ``WINDSAR_ZENOH_USER_DICT``, a file of ``user:password`` lines) and
+``WINDSAR_ZENOH_TLS_ROOT_CA`` / ``WINDSAR_ZENOH_TLS_CERT`` / ``WINDSAR_ZENOH_TLS_KEY`` (PEM files for ``tls/host:port``
+endpoints). Credentials are read from the environment only, never from command lines (visible in ``ps``).
 Tests use ``unix_socket_pair(dir)``: a unix socket needs no port, so parallel tests cannot collide.
 """
 from __future__ import annotations
@@ -16,13 +21,15 @@ import argparse
 import dataclasses
 import json
 import os
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Mapping
 
 import zenoh
 
 DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
+DEFAULT_MAX_MESSAGE_BYTES = 4 * 1024 * 1024
+"""Largest message a link reassembles (the codec's own limit is 1 MiB; a field reply is ~200 KB)."""
 _MODES = ("peer", "client", "router")
 
 
@@ -41,6 +48,13 @@ class ZenohSessionConfig:
     connect: tuple[str, ...] = ()
     shared_memory: bool = True
     adminspace: bool = False
+    max_message_bytes: int = DEFAULT_MAX_MESSAGE_BYTES
+    user: str = ""                   # user/password authentication (both ends); "" = off
+    password: str = field(default="", repr=False)
+    user_dictionary: str = ""        # accepting side: file of "user:password" lines
+    tls_root_ca: str = ""            # PEM files for tls/ endpoints
+    tls_cert: str = ""
+    tls_key: str = ""
 
     def __post_init__(self) -> None:
         if self.mode not in _MODES:
@@ -51,6 +65,15 @@ class ZenohSessionConfig:
             raise ValueError("zenoh client mode needs a connect endpoint (e.g. tcp/127.0.0.1:7447 of a router)")
         if self.mode == "client" and self.listen:
             raise ValueError("zenoh client mode cannot listen; drop the listen endpoints or use mode 'peer'")
+        if not 64 * 1024 <= self.max_message_bytes <= 1 << 30:
+            raise ValueError(f"max_message_bytes {self.max_message_bytes}: use 64 KiB .. 1 GiB (a 128 x 128 field "
+                             "reply is ~200 KB)")
+        if bool(self.user) != bool(self.password):
+            raise ValueError("zenoh authentication needs both WINDSAR_ZENOH_USER and WINDSAR_ZENOH_PASSWORD")
+        for name in ("user_dictionary", "tls_root_ca", "tls_cert", "tls_key"):
+            path = getattr(self, name)
+            if path and not Path(path).is_file():
+                raise ValueError(f"zenoh {name}: no such file {path}")
 
     @staticmethod
     def server_default() -> "ZenohSessionConfig":
@@ -70,10 +93,15 @@ class ZenohSessionConfig:
         return (ZenohSessionConfig(listen=(ep,), shared_memory=shared_memory),
                 ZenohSessionConfig(connect=(ep,), shared_memory=shared_memory))
 
-    def with_env(self, env: Mapping[str, str] | None = None) -> "ZenohSessionConfig":
-        """This config with the WINDSAR_ZENOH_* environment variables applied."""
+    def with_env(self, env: Mapping[str, str] | None = None, endpoints: bool = True) -> "ZenohSessionConfig":
+        """This config with the WINDSAR_ZENOH_* environment variables applied; ``endpoints=False`` keeps this
+        config's mode and endpoints (a session to a server this process started) and takes the rest (credentials,
+        TLS, limits, SHM)."""
         env = os.environ if env is None else env
         kw: dict[str, Any] = {}
+        if not endpoints:
+            env = {k: v for k, v in env.items()
+                   if k not in ("WINDSAR_ZENOH_MODE", "WINDSAR_ZENOH_CONNECT", "WINDSAR_ZENOH_LISTEN")}
         if "WINDSAR_ZENOH_MODE" in env:
             kw["mode"] = env["WINDSAR_ZENOH_MODE"].strip()
         if "WINDSAR_ZENOH_CONNECT" in env:
@@ -82,6 +110,16 @@ class ZenohSessionConfig:
             kw["listen"] = _split(env["WINDSAR_ZENOH_LISTEN"])
         elif kw.get("mode") == "client":
             kw["listen"] = ()
+        for var, name in (("WINDSAR_ZENOH_USER", "user"), ("WINDSAR_ZENOH_PASSWORD", "password"),
+                          ("WINDSAR_ZENOH_USER_DICT", "user_dictionary"), ("WINDSAR_ZENOH_TLS_ROOT_CA", "tls_root_ca"),
+                          ("WINDSAR_ZENOH_TLS_CERT", "tls_cert"), ("WINDSAR_ZENOH_TLS_KEY", "tls_key")):
+            if var in env:
+                kw[name] = env[var].strip()
+        if "WINDSAR_ZENOH_MAX_MESSAGE_BYTES" in env:
+            try:
+                kw["max_message_bytes"] = int(env["WINDSAR_ZENOH_MAX_MESSAGE_BYTES"])
+            except ValueError:
+                raise ValueError("WINDSAR_ZENOH_MAX_MESSAGE_BYTES: an integer number of bytes") from None
         if "WINDSAR_ZENOH_SHM" in env:
             v = env["WINDSAR_ZENOH_SHM"].strip().lower()
             if v not in ("0", "1", "true", "false", "on", "off"):
@@ -104,6 +142,17 @@ class ZenohSessionConfig:
         conf.insert_json5("scouting/multicast/enabled", "false")
         conf.insert_json5("transport/shared_memory/enabled", "true" if self.shared_memory else "false")
         conf.insert_json5("adminspace/enabled", "true" if self.adminspace else "false")
+        conf.insert_json5("transport/link/rx/max_message_size", str(int(self.max_message_bytes)))
+        if self.user:
+            conf.insert_json5("transport/auth/usrpwd/user", json.dumps(self.user))
+            conf.insert_json5("transport/auth/usrpwd/password", json.dumps(self.password))
+        if self.user_dictionary:
+            conf.insert_json5("transport/auth/usrpwd/dictionary_file", json.dumps(self.user_dictionary))
+        if self.tls_root_ca:
+            conf.insert_json5("transport/link/tls/root_ca_certificate", json.dumps(self.tls_root_ca))
+        if self.tls_cert and self.tls_key:
+            conf.insert_json5("transport/link/tls/listen_certificate", json.dumps(self.tls_cert))
+            conf.insert_json5("transport/link/tls/listen_private_key", json.dumps(self.tls_key))
         return conf
 
     def open(self) -> zenoh.Session:
@@ -111,7 +160,10 @@ class ZenohSessionConfig:
         return zenoh.open(self.to_zenoh())
 
     def to_json_dict(self) -> dict[str, Any]:
-        return dataclasses.asdict(self)
+        """The settings for logs and results (the password is never written)."""
+        d = dataclasses.asdict(self)
+        d["password"] = "***" if self.password else ""
+        return d
 
 
 def add_cli_args(parser: argparse.ArgumentParser) -> None:

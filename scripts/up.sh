@@ -43,7 +43,8 @@ trap stop_server EXIT
 trap on_signal INT TERM
 
 echo "up: starting the wind server (model=$MODEL, listening on $ENDPOINT); log: $LOG"
-$PY -m wind_server serve --model "$MODEL" --zenoh-mode peer --zenoh-listen "$ENDPOINT" > "$LOG" 2>&1 &
+RID="up-$$-$RANDOM"      # this run's replica id: the health check must find THIS server, not another process
+$PY -m wind_server serve --model "$MODEL" --zenoh-mode peer --zenoh-listen "$ENDPOINT" --replica-id "$RID" > "$LOG" 2>&1 &
 SERVER=$!
 echo $SERVER > .run/wind_server.pid
 # wait for the server's ready line; a server that dies (a busy port, a bad checkpoint) is reported at once
@@ -65,7 +66,12 @@ until grep -q '"event": "ready"' "$LOG" 2>/dev/null; do
   [ "$STOPPING" = 1 ] && exit 0
   sleep 0.2
 done
-$PY -m wind_server health --zenoh-connect "$ENDPOINT" --timeout 30 || { echo "up: the wind server is not healthy; see $LOG" >&2; exit 1; }
+HEALTH=$($PY -m wind_server health --zenoh-connect "$ENDPOINT" --timeout 30) || { echo "up: the wind server is not healthy; see $LOG" >&2; exit 1; }
+if ! grep -q "\"replica_id\": \"$RID\"" <<< "$HEALTH"; then
+  echo "up: the replica answering at $ENDPOINT is not the one this script started ($RID): $HEALTH" >&2
+  echo "up: another process serves that endpoint; stop it or choose another: make up ZENOH_ENDPOINT=tcp/127.0.0.1:7500" >&2
+  exit 1
+fi
 echo "up: wind server ready in $((SECONDS - t0)) s; starting the trainer"
 $PY -m trainer.main --wind-model "$MODEL" --wind-endpoint "$ENDPOINT" --no-start-server "$@" &
 TRAINER=$!

@@ -48,7 +48,8 @@ class WindLink:
     def open(self) -> "WindLink":
         from protocol.client import ClientConfig, WindClient
 
-        zcfg = ZenohSessionConfig(mode="peer", connect=(self.endpoint,), shared_memory=False)
+        # WINDSAR_ZENOH_* (mode, connect, credentials, TLS) apply on top, e.g. a client of a router in compose
+        zcfg = ZenohSessionConfig(mode="peer", connect=(self.endpoint,), shared_memory=False).with_env()
         self.session = zcfg.open()
         try:
             self.client = WindClient(self.session, ClientConfig(timeout_s=self.request_timeout_s))

@@ -38,7 +38,17 @@ class WindServerSpec:
     extra_args: tuple[str, ...] = ()
 
     def client_config(self) -> ZenohSessionConfig:
-        return ZenohSessionConfig(mode="peer", connect=(self.listen,), shared_memory=False)
+        # the server this process starts, on its own endpoint; credentials / TLS / limits from WINDSAR_ZENOH_*
+        return ZenohSessionConfig(mode="peer", connect=(self.listen,), shared_memory=False).with_env(endpoints=False)
+
+
+def _die_with_parent() -> None:
+    """In the child before exec: SIGTERM when the process that started it dies (even by SIGKILL), so a killed
+    trainer leaves no orphaned wind server (Linux ``prctl(PR_SET_PDEATHSIG)``; elsewhere a no-op)."""
+    if sys.platform.startswith("linux"):
+        import ctypes
+
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, int(signal.SIGTERM), 0, 0, 0)   # 1 = PR_SET_PDEATHSIG
 
 
 class WindServerProcess:
@@ -63,8 +73,12 @@ class WindServerProcess:
             self._log_file = open(self.spec.log_path, "ab")
         out = self._log_file if self._log_file is not None else None
         env = dict(os.environ, PYTHONUNBUFFERED="1")
+        # our own serve flags name the endpoints: the server must not take WINDSAR_ZENOH_MODE/CONNECT/LISTEN
+        for k in ("WINDSAR_ZENOH_MODE", "WINDSAR_ZENOH_CONNECT", "WINDSAR_ZENOH_LISTEN"):
+            env.pop(k, None)
         self.proc = subprocess.Popen(self.command(), stdout=out, stderr=subprocess.STDOUT if out else None,
-                                     start_new_session=True, env=env, cwd=str(Path(__file__).resolve().parents[1]))
+                                     start_new_session=True, env=env, cwd=str(Path(__file__).resolve().parents[1]),
+                                     preexec_fn=_die_with_parent)
 
     def wait_healthy(self, client: Any) -> HealthReply:
         """Poll health until this server's model answers; raise if the process dies or the timeout passes."""
