@@ -30,7 +30,7 @@ from typing import Callable, Sequence
 
 from protocol.client import PendingReply, SlotLostError, WindClient, WindUnavailableError
 from protocol.layout import Layout, WindCondition
-from protocol.schemas import DEFAULT_GRID_N, WindField, WindFieldReply
+from protocol.schemas import DEFAULT_GRID_N, PrefetchAck, WindField, WindFieldReply
 
 Draw = Callable[[int], tuple[Layout, WindCondition]]
 Episode = tuple[Layout, WindCondition, WindField]
@@ -41,19 +41,26 @@ FALLBACKS = ("raise", "uniform")
 class TransferConfig:
     """model: wind model asked for ("surrogate" | "analytic" | "uniform" | "emulated" | "any"); include_p: also
     the pressure; n: grid cells per side; timeout_s: per request attempt (s); fallback: "raise" | "uniform"
-    when no replica answers (see module docstring)."""
+    when no replica answers (see module docstring); outage_s: before that, ride out an outage: wait up to this
+    long for a replica to (re)appear, polling with backoff ``outage_backoff_s`` (doubling up to 30 s), and retry
+    on it (0: no waiting)."""
 
     model: str = "surrogate"
     include_p: bool = False
     n: int = DEFAULT_GRID_N
     timeout_s: float = 30.0
     fallback: str = "raise"
+    outage_s: float = 0.0
+    outage_backoff_s: float = 1.0
 
     def __post_init__(self) -> None:
         if self.fallback not in FALLBACKS:
             raise ValueError(f"TransferConfig.fallback {self.fallback!r} unknown; use one of {FALLBACKS}")
         if self.timeout_s <= 0:
             raise ValueError(f"TransferConfig.timeout_s must be > 0, got {self.timeout_s}")
+        if self.outage_s < 0 or self.outage_backoff_s <= 0:
+            raise ValueError(f"TransferConfig: need outage_s >= 0 and outage_backoff_s > 0, got {self.outage_s}, "
+                             f"{self.outage_backoff_s}")
 
 
 class WindTransfer:
@@ -68,6 +75,7 @@ class WindTransfer:
                       "uniform_fallbacks": 0}
         self._epoch = [0] * self.num_envs
         self._closed = False
+        self.on_outage: Callable[[str], None] | None = None   # told what the transfer waits for (e.g. print)
 
     def _check_ids(self, env_ids: Sequence[int]) -> list[int]:
         if self._closed:
@@ -87,19 +95,52 @@ class WindTransfer:
         except WindUnavailableError as e:
             return e
 
-    def _field(self, pending: PendingReply | WindUnavailableError, layout: Layout, wind: WindCondition) -> WindField:
-        """Wait for a blocking solve; apply the fallback policy when no replica answers."""
+    def _field(self, pending: PendingReply | WindUnavailableError, layout: Layout, wind: WindCondition,
+               env: int = 0, epoch: int = 0) -> WindField:
+        """Wait for a blocking solve; ride out an outage (``outage_s``), then apply the fallback policy."""
+        rep: WindFieldReply | PrefetchAck | None
         try:
             if isinstance(pending, WindUnavailableError):
                 raise pending
             rep = pending.result()
-        except WindUnavailableError:
-            if self.cfg.fallback == "raise":
-                raise
-            self.stats["uniform_fallbacks"] += 1
-            return _uniform(wind, layout, self.cfg.n)
+        except WindUnavailableError as e:
+            rep = self._ride_out(e, layout, wind, env, epoch)
+            if rep is None:
+                if self.cfg.fallback == "raise":
+                    raise
+                self.stats["uniform_fallbacks"] += 1
+                return _uniform(wind, layout, self.cfg.n)
         assert isinstance(rep, WindFieldReply)
         return rep.to_field(wind)
+
+    def _ride_out(self, first: WindUnavailableError, layout: Layout, wind: WindCondition, env: int, epoch: int,
+                  ) -> WindFieldReply | None:
+        """Wait (backoff) for any live replica and solve there, up to ``cfg.outage_s``; None when it never came."""
+        if self.cfg.outage_s <= 0:
+            return None
+        t0 = time.monotonic()
+        delay = self.cfg.outage_backoff_s
+        err: Exception = first
+        while time.monotonic() - t0 < self.cfg.outage_s:
+            waited = time.monotonic() - t0
+            self.stats["outage_waits"] = self.stats.get("outage_waits", 0) + 1
+            if self.on_outage is not None:
+                self.on_outage(f"wind: no replica answers ({str(err).splitlines()[0][:120]}); waited {waited:.0f} "
+                               f"of {self.cfg.outage_s:.0f} s, retrying in {delay:.0f} s")
+            try:
+                self.client.wait_for_replicas(1, timeout_s=min(delay, max(0.1, self.cfg.outage_s - waited)))
+                rep = self._solve(env, layout, wind, epoch)
+                if isinstance(rep, WindUnavailableError):
+                    raise rep
+                out = rep.result()
+                self.stats["outage_recovered"] = self.stats.get("outage_recovered", 0) + 1
+                assert isinstance(out, WindFieldReply)
+                return out
+            except WindUnavailableError as e:
+                err = e
+                time.sleep(min(delay, max(0.0, self.cfg.outage_s - (time.monotonic() - t0))))
+                delay = min(2.0 * delay, 30.0)
+        return None
 
     def next_episodes(self, env_ids: Sequence[int]) -> list[Episode]:
         raise NotImplementedError
@@ -122,7 +163,7 @@ class SequentialTransfer(WindTransfer):
         t0 = time.perf_counter()
         try:
             pend = [self._solve(i, lay, w, self._epoch[i]) for i, (lay, w) in zip(ids, draws)]
-            out = [(lay, w, self._field(p, lay, w)) for p, (lay, w) in zip(pend, draws)]
+            out = [(lay, w, self._field(p, lay, w, i, self._epoch[i])) for i, p, (lay, w) in zip(ids, pend, draws)]
         finally:
             self.wait_s_total += time.perf_counter() - t0
         for i in ids:
@@ -174,7 +215,7 @@ class PrefetchTransfer(WindTransfer):
             for i, kind, (lay, w), p, new in sends:
                 k = self._epoch[i]
                 if kind == "prime":
-                    f = self._field(p, lay, w)
+                    f = self._field(p, lay, w, i, k)
                 else:
                     try:
                         rep = p.result()
@@ -183,10 +224,10 @@ class PrefetchTransfer(WindTransfer):
                         self.stats["prefetch_hits"] += 1
                     except SlotLostError:  # the replica stored `new` while answering; only this epoch is lost
                         self.stats["slot_lost"] += 1
-                        f = self._field(self._solve(i, lay, w, k), lay, w)
+                        f = self._field(self._solve(i, lay, w, k), lay, w, i, k)
                     except WindUnavailableError:  # replica gone or too slow: solve elsewhere, re-prime
                         self.stats["replica_lost"] += 1
-                        f = self._field(self._solve(i, lay, w, k), lay, w)
+                        f = self._field(self._solve(i, lay, w, k), lay, w, i, k)
                         primes.append((i, self._prime(i, k + 1, new[0], new[1])))
                 self._next[i] = new
                 out.append((lay, w, f))

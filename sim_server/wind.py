@@ -145,18 +145,21 @@ class ProtocolWind(WindSource):
 
     ``client``: a ``protocol.client.WindClient``; ``transfer_cfg``: a ``protocol.transfer.TransferConfig`` (or
     None for its defaults; it names the model, e.g. "surrogate" or "analytic"). Alternatively pass a ready
-    ``transfer_factory(client, num_envs, draw) -> WindTransfer``.
+    ``transfer_factory(client, num_envs, draw) -> WindTransfer``. ``on_outage(message)``: called while the
+    transfer rides out an outage of the wind service (``TransferConfig.outage_s``), e.g. to print it.
     """
 
     name = "protocol"
 
     def __init__(self, client: Any, transfer_cfg: Any = None, prefetch: bool = True,
-                 transfer_factory: Callable[[Any, int, DrawFn], Any] | None = None) -> None:
+                 transfer_factory: Callable[[Any, int, DrawFn], Any] | None = None,
+                 on_outage: Callable[[str], None] | None = None) -> None:
         super().__init__()
         self.client = client
         self.transfer_cfg = transfer_cfg
         self.prefetch = prefetch
         self._factory = transfer_factory
+        self.on_outage = on_outage
         self.transfer: Any = None
 
     def bind(self, num_envs: int, draw: DrawFn) -> None:
@@ -169,6 +172,7 @@ class ProtocolWind(WindSource):
         cls = tr.PrefetchTransfer if self.prefetch else tr.SequentialTransfer
         cfg = self.transfer_cfg if self.transfer_cfg is not None else tr.TransferConfig()
         self.transfer = cls(self.client, num_envs, draw, cfg)
+        self.transfer.on_outage = self.on_outage
 
     def next_episodes(self, env_ids: Sequence[int]) -> list[Episode]:
         if self.transfer is None:

@@ -82,6 +82,7 @@ class WindConfig:
     server_start_timeout_s: float = 120.0
     request_timeout_s: float = 30.0
     precision: str = "auto"             # the surrogate server's --precision when the trainer starts it
+    outage_s: float = 900.0             # ride out a wind-service outage this long (backoff), then stop with an error
 
 
 @dataclass(frozen=True)

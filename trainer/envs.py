@@ -29,8 +29,10 @@ class WindLink:
 
     def __init__(self, model: str, endpoint: str = DEFAULT_ENDPOINT, start_server: bool = True,
                  log_path: str | None = None, start_timeout_s: float = 120.0, request_timeout_s: float = 30.0,
-                 checkpoint: str | None = None, precision: str | None = None) -> None:
-        """``precision``: the surrogate server's ``--precision`` when this link starts one (None: its default)."""
+                 checkpoint: str | None = None, precision: str | None = None, outage_s: float = 0.0) -> None:
+        """``precision``: the surrogate server's ``--precision`` when this link starts one (None: its default).
+        ``outage_s``: how long a source waits for the wind service to come back (0: fail at once). While it
+        waits, a server this link started and that died is started again."""
         self.model = model
         self.endpoint = endpoint
         self.start_server = start_server
@@ -38,6 +40,8 @@ class WindLink:
         self.spec = WindServerSpec(model=model, listen=endpoint, checkpoint=checkpoint, log_path=log_path,
                                    extra_args=extra)
         self.start_timeout_s = start_timeout_s
+        self.outage_s = outage_s
+        self.restarts = 0
         self.request_timeout_s = request_timeout_s
         self.session: Any = None
         self.client: Any = None
@@ -78,10 +82,24 @@ class WindLink:
         from protocol.transfer import TransferConfig
         from sim_server.wind import ProtocolWind
 
-        src = ProtocolWind(self.client, TransferConfig(model=self.model, timeout_s=self.request_timeout_s),
-                           prefetch=prefetch)
+        src = ProtocolWind(self.client, TransferConfig(model=self.model, timeout_s=self.request_timeout_s,
+                                                       outage_s=self.outage_s),
+                           prefetch=prefetch, on_outage=self._on_outage)
         self.sources.append(src)
         return src
+
+    def _on_outage(self, message: str) -> None:
+        """A source waits for the wind service: say so; restart the server this link started if it died."""
+        from tqdm import tqdm
+
+        tqdm.write(message)
+        proc = self.proc
+        if proc is not None and proc.proc is not None and proc.proc.poll() is not None:
+            code = proc.proc.returncode
+            proc.start()
+            self.restarts += 1
+            tqdm.write(f"wind: the server this run started exited ({code}); restarted it (restart {self.restarts}, "
+                       f"log {self.spec.log_path})")
 
     def close(self) -> None:
         for s in self.sources:

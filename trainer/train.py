@@ -289,7 +289,7 @@ def run(args: argparse.Namespace) -> int:
                                         log_path=str(run_dir / "wind_server.log"),
                                         start_timeout_s=cfg.wind.server_start_timeout_s,
                                         request_timeout_s=cfg.wind.request_timeout_s,
-                                        precision=cfg.wind.precision).open()
+                                        precision=cfg.wind.precision, outage_s=cfg.wind.outage_s).open()
                         print(f"wind: {cfg.wind.model} at {args.wind_endpoint} "
                               f"({'started here' if link.started_server else 'already running'}), "
                               f"transfer {cfg.wind.transfer}")
