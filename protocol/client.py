@@ -116,6 +116,7 @@ class PendingReply:
         self.client, self.request, self.timeout_s, self.pinned = client, request, timeout_s, pinned
         self._payload = encode(request)
         self.tried: list[str] = []
+        self.busy = False                 # a replica answered "busy" (its queue was full)
         self.t_sent = time.perf_counter()
         self._send(replica_id)
 
@@ -139,6 +140,9 @@ class PendingReply:
                 raise WindError(f"replica {self.replica_id!r} sent an undecodable reply ({e}); "
                                 "check both sides run the same WindSAR version") from None
             if isinstance(msg, ErrorReply):
+                if msg.code == ErrorCode.BUSY:      # a full queue: like no reply (another replica, then wait)
+                    self.busy = True
+                    return None
                 err = SlotLostError if msg.code == ErrorCode.NO_SLOT else WindServerError
                 raise err(msg, self.replica_id)
             if isinstance(msg, WindFieldReply):
@@ -168,8 +172,9 @@ class PendingReply:
                 return msg
             # Not dropped from the live set: a slow replica is still alive, and a dead one leaves through its
             # liveliness DELETE (~10 ms); within this request `tried` keeps the retry off the same replica.
+            busy = " (busy: its queue was full)" if self.busy else ""
             why = (f"no reply to {type(self.request).__name__} {self.request.request_id!r} from replica(s) "
-                   f"{self.tried} within {self.timeout_s} s each")
+                   f"{self.tried} within {self.timeout_s} s each{busy}")
             if self.pinned or len(self.tried) >= self.client.cfg.max_attempts:
                 raise WindUnavailableError(f"{why}; is `python -m wind_server serve` running and reachable "
                                            "(see WINDSAR_ZENOH_CONNECT)?")

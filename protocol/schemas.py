@@ -85,7 +85,8 @@ class ErrorCode(str, enum.Enum):
     - ``unknown_model``: the requested model is not the one this replica serves.
     - ``no_slot``: a ``PrefetchRequest`` asked for a field this replica does not hold (it restarted, evicted the
       slot, or never saw the priming request). The client falls back to a blocking ``SolveRequest``.
-    - ``model_error``: the model raised while computing. Not retried by the client.
+    - ``model_error``: the model raised while computing (or returned a malformed / non-finite field). Not retried.
+    - ``busy``: the replica's queue is full; the client tries another replica, then waits (``outage_s``).
     - ``internal``: any other server-side failure; the server stays up.
     """
 
@@ -97,6 +98,7 @@ class ErrorCode(str, enum.Enum):
     UNKNOWN_MODEL = "unknown_model"
     NO_SLOT = "no_slot"
     MODEL_ERROR = "model_error"
+    BUSY = "busy"
     INTERNAL = "internal"
 
 

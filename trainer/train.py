@@ -61,6 +61,7 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     ap.add_argument("--num-envs", type=int, default=None)
     ap.add_argument("--steps-per-env", type=int, default=None)
     ap.add_argument("--seed", type=int, default=None)
+    ap.add_argument("--save-every", type=int, default=None, help="iterations between checkpoints (default: config)")
     ap.add_argument("--layout", default=None,
                     help="layout JSON (DESIGN.md) flown in every episode instead of random districts, e.g. a street "
                          "grid (python -m protocol.street_grid)")
@@ -110,6 +111,10 @@ def resolve_config(args: argparse.Namespace) -> tuple[TrainConfig, Path, Path | 
         changes["seed"] = args.seed
     if args.max_iterations is not None:
         changes["max_iterations"] = args.max_iterations
+    if args.save_every is not None:
+        if args.save_every < 1:
+            raise SystemExit(f"error: --save-every: must be >= 1, got {args.save_every}")
+        changes["save_every"] = args.save_every
     wind: WindConfig = cfg.wind
     if args.transfer:
         wind = dataclasses.replace(wind, transfer=args.transfer)

@@ -26,6 +26,7 @@ from collections import OrderedDict, deque
 from dataclasses import dataclass, field
 from typing import Sequence
 
+import numpy as np
 import zenoh
 
 from protocol import keys
@@ -51,7 +52,11 @@ log = logging.getLogger(__name__)
 class ServiceConfig:
     """replica_id: key chunk of this replica; max_batch: cases per backend call; max_slots: prefetch slots kept;
     max_bytes: largest request payload decoded (bytes); batch_window_ms: wait after a first urgent case for a
-    burst; background_settle_ms: quiet time before a background (prefetch) batch starts (at most 5x)."""
+    burst; background_settle_ms: quiet time before a background (prefetch) batch starts (at most 5x);
+    max_batch_ms: time budget of one backend call while several clients have work queued: a batch then holds at
+    most this many ms of cases at the measured cost per case, so that a request arriving behind another client's
+    burst waits about one budget, not a whole 64-case batch (a single client keeps whole batches; 0 = off).
+    Batches are filled round-robin over the clients that queued work (``_fair_pick``)."""
 
     replica_id: str = "wind0"
     max_batch: int = 64
@@ -59,6 +64,8 @@ class ServiceConfig:
     max_bytes: int = 1 << 20
     batch_window_ms: float = 2.0
     background_settle_ms: float = 2.0
+    max_batch_ms: float = 250.0
+    max_queue: int = 4096               # cases waiting; a SolveRequest beyond it is answered "busy"
 
 
 @dataclass(eq=False)
@@ -69,6 +76,7 @@ class _Job:
     wind: WindCondition
     n: int
     include_p: bool
+    client_id: str = ""
     result: WindField | None = None
     error: str = ""
     done: bool = False
@@ -96,6 +104,7 @@ class WindService:
         self._t0 = time.monotonic()
         self.compute_batches = 0
         self._last_batch_ms = 20.0 * self.cfg.batch_window_ms  # until measured: the full window
+        self._ms_per_case = 0.0                                  # measured cost of one case in a backend call
         self._worker = threading.Thread(target=self._work, name=f"wind-compute-{rid}", daemon=True)
         self._worker.start()
         self.solver = QueryableServer(session, keys.solve_key(rid), self._handle, accept=(SolveRequest,
@@ -131,13 +140,49 @@ class WindService:
                 self._cv.wait(left)
                 if not self._urgent and len(self._urgent) + len(self._background) == seen:
                     break  # quiet for a whole settle interval
-            jobs: list[_Job] = []
-            for q in (self._urgent, self._background):
-                while q and len(jobs) < self.cfg.max_batch:
-                    j = q.popleft()
-                    if not j.done and not (j.cancelled and not j.waiters):
-                        jobs.append(j)
+            cap = self.cfg.max_batch
+            if self._ms_per_case > 0 and self.cfg.max_batch_ms > 0 and self._contended():
+                cap = max(1, min(cap, int(self.cfg.max_batch_ms / self._ms_per_case)))
+            jobs = self._fair_pick(self._urgent, cap)
+            jobs += self._fair_pick(self._background, cap - len(jobs))
             return jobs
+
+    def _contended(self) -> bool:
+        """More than one client has work queued (caller holds self._cv): only then are batches cut to the time
+        budget; a single client (a training run) keeps whole batches."""
+        first: str | None = None
+        for q in (self._urgent, self._background):
+            for j in q:
+                if first is None:
+                    first = j.client_id
+                elif j.client_id != first:
+                    return True
+        return False
+
+    @staticmethod
+    def _fair_pick(q: deque[_Job], k: int) -> list[_Job]:
+        """Up to ``k`` live jobs of ``q``, taken round-robin over the clients that queued them (oldest first within
+        a client), so that one client's burst cannot push another client's request to the back of the queue;
+        the rest stay queued in their order. Dead jobs (done, or cancelled with nobody waiting) are dropped."""
+        if k <= 0 or not q:
+            return []
+        per: OrderedDict[str, deque[_Job]] = OrderedDict()
+        for j in q:
+            if not j.done and not (j.cancelled and not j.waiters):
+                per.setdefault(j.client_id, deque()).append(j)
+        picked: list[_Job] = []
+        while len(picked) < k and per:
+            for cid in list(per):
+                picked.append(per[cid].popleft())
+                if not per[cid]:
+                    del per[cid]
+                if len(picked) == k:
+                    break
+        chosen = set(map(id, picked))
+        rest = [j for j in q if id(j) not in chosen and not j.done and not (j.cancelled and not j.waiters)]
+        q.clear()
+        q.extend(rest)
+        return picked
 
     def _work(self) -> None:
         while True:
@@ -157,15 +202,19 @@ class WindService:
                 fields = self.backend.compute([j.layout for j in group], [j.wind for j in group], n, include_p)
                 if len(fields) != len(group):
                     raise RuntimeError(f"backend returned {len(fields)} fields for {len(group)} cases")
-                for fld in fields:
+                for fld in fields:        # the server checks its own output before anyone sees it
                     if fld.ux.shape != (n, n) or fld.uy.shape != (n, n):
                         raise RuntimeError(f"backend returned a {fld.ux.shape} field for a {n} x {n} request")
+                    if not (np.isfinite(fld.ux).all() and np.isfinite(fld.uy).all()):
+                        raise RuntimeError("backend returned NaN or infinite velocities (extreme input?)")
                 results: list[tuple[WindField | None, str]] = [(f, "") for f in fields]
             except Exception as e:  # noqa: BLE001 - a model failure is answered as model_error; we stay up
                 log.exception("backend %s failed on a batch of %d", self.backend.name, len(group))
                 results = [(None, f"{self.backend.name} failed: {type(e).__name__}: {e}")] * len(group)
             self.compute_batches += 1
             self._last_batch_ms = 1e3 * (time.perf_counter() - t0)
+            if len(group) >= 4:      # a singleton's cost per case overstates a batch's
+                self._ms_per_case = self._last_batch_ms / len(group)
             for j, (f, err) in zip(group, results):
                 with self._cv:
                     j.result, j.error, j.done = f, err, True
@@ -210,7 +259,13 @@ class WindService:
                     replies.append(err)
                     continue
                 if isinstance(req, SolveRequest):
-                    job = _Job(req.layout, req.wind, req.n, req.include_p)
+                    queued = len(self._urgent) + len(self._background)
+                    if queued >= self.cfg.max_queue:
+                        replies.append(ErrorReply(ErrorCode.BUSY, f"{queued} cases queued (max_queue "
+                                                  f"{self.cfg.max_queue}); retry later or on another replica",
+                                                  req.request_id, rid))
+                        continue
+                    job = _Job(req.layout, req.wind, req.n, req.include_p, req.client_id)
                     self._urgent.append(job)
                     replies.append(self._wait_for(job, req, req.epoch))
                     continue
@@ -230,14 +285,23 @@ class WindService:
                     replies.append(self._wait_for(slot.job, req, req.collect_epoch))
                 if slot is not None and not slot.job.waiters:
                     slot.job.cancelled = True
-                job = _Job(req.layout, req.wind, req.n, req.include_p)
+                job = _Job(req.layout, req.wind, req.n, req.include_p, req.client_id)
                 self._slots[key] = _Slot(req.epoch, job)
                 self._background.append(job)
                 while len(self._slots) > self.cfg.max_slots:
-                    _, old = self._slots.popitem(last=False)
-                    old.job.cancelled = True
+                    self._evict_one()
             self._cv.notify_all()
         return replies
+
+    def _evict_one(self) -> None:
+        """Drop the oldest slot of the client holding the most slots (caller holds self._cv): a client that
+        floods prefetches evicts its own slots, never another client's while it holds more than them."""
+        counts: dict[str, int] = {}
+        for cid, _ in self._slots:
+            counts[cid] = counts.get(cid, 0) + 1
+        top = max(counts, key=lambda c: counts[c])
+        key = next(k for k in self._slots if k[0] == top)
+        self._slots.pop(key).job.cancelled = True
 
     def _health(self, reqs: list) -> list:
         st = self.solver.stats

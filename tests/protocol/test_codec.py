@@ -94,7 +94,7 @@ def test_small_messages_round_trip(msg):
 
 def test_error_codes_are_stable_strings():
     assert [c.value for c in ErrorCode] == ["bad_message", "schema_version", "too_large", "bad_layout",
-                                            "bad_request", "unknown_model", "no_slot", "model_error", "internal"]
+                                            "bad_request", "unknown_model", "no_slot", "model_error", "busy", "internal"]
 
 
 def test_schema_version_checked():
