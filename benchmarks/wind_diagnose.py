@@ -98,8 +98,8 @@ def diagnose(cfg: DiagnoseConfig) -> dict[str, Any]:
     for lo, hi in zip(edges[:-1], edges[1:]):
         b = {}
         for split in ("train", "val", "test"):
-            r = [x["rel_l2"] for x in rows if x["split"] == split and lo <= x["angle_deg"] % 90.0 < hi]
-            b[split] = {"cases": len(r), "rel_l2_mean": float(np.mean(r)) if r else None}
+            vals = [x["rel_l2"] for x in rows if x["split"] == split and lo <= x["angle_deg"] % 90.0 < hi]
+            b[split] = {"cases": len(vals), "rel_l2_mean": float(np.mean(vals)) if vals else None}
         out["by_angle_mod_90"][f"{lo:.0f}-{hi:.0f}"] = b
     out["per_case"] = [{k: x[k] for k in ("case", "split", "angle_deg", "rel_l2")} for x in rows]
     return out
