@@ -66,3 +66,38 @@ def test_credentials_come_from_the_environment_and_are_not_written(users: Path) 
         ZenohSessionConfig(user="windsar")
     with pytest.raises(ValueError, match="no such file"):
         ZenohSessionConfig(user_dictionary="/nonexistent/users.txt")
+
+
+def _certs(folder: Path) -> tuple[Path, Path, Path]:
+    """A throw-away CA and a server certificate for localhost / 127.0.0.1 (openssl)."""
+    import subprocess
+
+    def run(*args: str) -> None:
+        subprocess.run(["openssl", *args], cwd=folder, check=True, capture_output=True)
+
+    run("req", "-x509", "-newkey", "rsa:2048", "-nodes", "-keyout", "ca.key", "-out", "ca.pem", "-days", "2",
+        "-subj", "/CN=windsar-test-ca")
+    run("req", "-newkey", "rsa:2048", "-nodes", "-keyout", "srv.key", "-out", "srv.csr", "-subj", "/CN=localhost")
+    (folder / "ext.cnf").write_text("subjectAltName=DNS:localhost,IP:127.0.0.1\n")
+    run("x509", "-req", "-in", "srv.csr", "-CA", "ca.pem", "-CAkey", "ca.key", "-CAcreateserial", "-out", "srv.pem",
+        "-days", "2", "-extfile", "ext.cnf")
+    return folder / "ca.pem", folder / "srv.pem", folder / "srv.key"
+
+
+@pytest.mark.skipif(__import__("shutil").which("openssl") is None, reason="needs openssl to make test certificates")
+def test_tls_endpoint_reaches_the_service_only_with_the_ca(open_session, tmp_path: Path) -> None:
+    import socket
+
+    ca, cert, key = _certs(tmp_path)
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    ep = f"tls/localhost:{port}"
+    srv = ZenohSessionConfig(listen=(ep,), shared_memory=False, tls_cert=str(cert), tls_key=str(key),
+                             tls_root_ca=str(ca))
+    WindService(open_session(srv), UniformBackend(), ServiceConfig(replica_id="tls"))
+    good = _client(open_session, ZenohSessionConfig(connect=(ep,), shared_memory=False, tls_root_ca=str(ca)))
+    good.wait_for_replicas(1, timeout_s=5.0)
+    assert [h.replica_id for h in good.health(timeout_s=2.0)] == ["tls"]
+    stranger = _client(open_session, ZenohSessionConfig(connect=(ep,), shared_memory=False))
+    assert stranger.health(timeout_s=1.0) == []
