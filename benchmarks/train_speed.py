@@ -50,9 +50,20 @@ def _builtin_cfg(cfg: TrainConfig) -> dict[str, Any]:
     return rsl
 
 
-def measure(n_envs: int, bc: BenchConfig, builtin: bool) -> dict[str, float]:
+# update-side levers (docs/TRAINING.md "Where an iteration goes"), each changing one PPO setting of the default
+LEVERS: dict[str, dict[str, Any]] = {
+    "default": {},
+    "mini_batches_1": {"num_mini_batches": 1},
+    "mini_batches_2": {"num_mini_batches": 2},
+    "epochs_2": {"num_learning_epochs": 2},
+}
+
+
+def measure(n_envs: int, bc: BenchConfig, builtin: bool, ppo: dict[str, Any] | None = None) -> dict[str, float]:
+    base_cfg = TrainConfig()
     cfg = TrainConfig(num_envs=n_envs, num_steps_per_env=bc.num_steps_per_env, seed=bc.seed, save_every=10**9,
-                      imitation=ImitationConfig(iterations=0))      # PPO iterations (DAgger's are timed in TRAINING.md)
+                      imitation=ImitationConfig(iterations=0),      # PPO iterations (DAgger's are timed in TRAINING.md)
+                      ppo=dataclasses.replace(base_cfg.ppo, **(ppo or {})))
     task = task_for_phase(1, 0, cfg.curriculum)
     env = make_env(make_sim_config(n_envs, bc.seed, task, wind_source="none"), shield=cfg.shield)   # as train.py
     try:
@@ -80,10 +91,15 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--quick", action="store_true", help="1 timed iteration of 16 steps per env (< 1 min)")
     ap.add_argument("--out", default="results/train_speed.json")
+    ap.add_argument("--levers", action="store_true",
+                    help=f"instead: throughput of each update lever {sorted(LEVERS)} beside the default, same run "
+                         "(results/train_speed_levers.json); says nothing yet of what they do to learning")
     args = ap.parse_args(argv)
     bc = BenchConfig(iterations=1, num_steps_per_env=16) if args.quick else BenchConfig()
     torch.set_num_threads(bc.torch_threads)
     torch.manual_seed(bc.seed)
+    if args.levers:
+        return _levers(bc, args.out if args.out != "results/train_speed.json" else "results/train_speed_levers.json")
     res: dict[str, Any] = {}
     rows = []
     for n in bc.env_counts:
@@ -103,6 +119,21 @@ def main(argv: list[str] | None = None) -> int:
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     save_json_atomic(args.out, out)
     print(json.dumps({k: round(v, 1) for k, v in res.items() if k.startswith("samples_per_s")}))
+    return 0
+
+
+def _levers(bc: BenchConfig, out: str) -> int:
+    """samples/s of every lever beside the default, per env count (ratios to the default printed)."""
+    res: dict[str, Any] = {"config": dataclasses.asdict(bc), "levers": LEVERS}
+    print(f"{'envs':>6} " + " ".join(f"{k:>16}" for k in LEVERS))
+    for n in bc.env_counts:
+        row = {name: measure(n, bc, builtin=False, ppo=kw)["samples_per_s"] for name, kw in LEVERS.items()}
+        res[f"samples_per_s_{n}"] = row
+        res[f"speedup_{n}"] = {k: v / row["default"] for k, v in row.items()}
+        print(f"{n:>6} " + " ".join(f"{v:>9.0f} ({v / row['default']:.2f}x)" for v in row.values()))
+    Path(out).parent.mkdir(parents=True, exist_ok=True)
+    save_json_atomic(out, res)
+    print(f"wrote {out}")
     return 0
 
 
