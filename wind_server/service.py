@@ -66,6 +66,8 @@ class ServiceConfig:
     background_settle_ms: float = 2.0
     max_batch_ms: float = 250.0
     max_queue: int = 4096               # cases waiting; a SolveRequest beyond it is answered "busy"
+    expire_s: float = 60.0              # a solve waiting longer is dropped (its querier has given up: clients
+                                        # time out after 10-30 s) and answered "busy"
 
 
 @dataclass(eq=False)
@@ -77,6 +79,7 @@ class _Job:
     n: int
     include_p: bool
     client_id: str = ""
+    t_urgent: float = 0.0               # time.monotonic() when a querier started waiting for it
     result: WindField | None = None
     error: str = ""
     done: bool = False
@@ -184,8 +187,28 @@ class WindService:
         q.extend(rest)
         return picked
 
+    def _expire(self) -> None:
+        """Drop urgent jobs whose queriers have waited longer than ``expire_s`` (they are gone: a client gives up
+        after its timeout) and answer them "busy", instead of computing for nobody."""
+        now = time.monotonic()
+        gone: list[_Job] = []
+        with self._cv:
+            if self._urgent and now - self._urgent[0].t_urgent > self.cfg.expire_s:
+                keep: deque[_Job] = deque()
+                for j in self._urgent:
+                    (gone if not j.done and now - j.t_urgent > self.cfg.expire_s else keep).append(j)
+                self._urgent = keep
+                for j in gone:
+                    j.done, j.error = True, "expired"
+        for j in gone:
+            waiters, j.waiters = j.waiters, []
+            for d, req, _ in waiters:
+                d.resolve(ErrorReply(ErrorCode.BUSY, f"the case waited more than {self.cfg.expire_s:g} s in the "
+                                     "queue and was dropped; retry", req.request_id, self.cfg.replica_id))
+
     def _work(self) -> None:
         while True:
+            self._expire()
             jobs = self._take()
             if jobs is None:
                 return
@@ -225,7 +248,8 @@ class WindService:
     # ------------------------------------------------------------------ requests (solve thread)
     def _answer(self, req: SolveRequest | PrefetchRequest, epoch: int, job: _Job) -> WindFieldReply | ErrorReply:
         if job.result is None:
-            return ErrorReply(ErrorCode.MODEL_ERROR, job.error, req.request_id, self.cfg.replica_id)
+            code = ErrorCode.BUSY if job.error == "expired" else ErrorCode.MODEL_ERROR
+            return ErrorReply(code, job.error, req.request_id, self.cfg.replica_id)
         f = job.result
         return WindFieldReply(req.request_id, req.env_slot, epoch, f.n, f.dx_m, f.ux, f.uy,
                               f.p if req.include_p else None, f.model, f.compute_ms, self.cfg.replica_id)
@@ -265,7 +289,8 @@ class WindService:
                                                   f"{self.cfg.max_queue}); retry later or on another replica",
                                                   req.request_id, rid))
                         continue
-                    job = _Job(req.layout, req.wind, req.n, req.include_p, req.client_id)
+                    job = _Job(req.layout, req.wind, req.n, req.include_p, req.client_id,
+                               t_urgent=time.monotonic())
                     self._urgent.append(job)
                     replies.append(self._wait_for(job, req, req.epoch))
                     continue
@@ -281,6 +306,7 @@ class WindService:
                 else:
                     if not slot.job.done and slot.job in self._background:
                         self._background.remove(slot.job)  # promote: the simulator is waiting for it
+                        slot.job.t_urgent = time.monotonic()
                         self._urgent.append(slot.job)
                     replies.append(self._wait_for(slot.job, req, req.collect_epoch))
                 if slot is not None and not slot.job.waiters:

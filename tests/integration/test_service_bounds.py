@@ -68,3 +68,23 @@ def test_a_full_queue_answers_busy(open_session, sock_dir) -> None:
     c = make_client(open_session, sock_dir, "full", timeout_s=2.0, max_attempts=1)
     with pytest.raises(WindUnavailableError, match="busy"):
         c.solve(LAY, WindCondition(0.0, 5.0), model="uniform")
+
+
+def test_work_for_queriers_that_gave_up_is_dropped(open_session, sock_dir) -> None:
+    """A solve that waited longer than expire_s is not computed: its querier is answered busy (if still there)."""
+    import time as _time
+
+    from protocol.schemas import SolveRequest
+
+    _, svc = start_replica(open_session, sock_dir, "expire", expire_s=0.05)
+    with svc._cv:                                   # hold the worker off while the request goes stale
+        old = _job("gone")
+        old.t_urgent = _time.monotonic() - 1.0
+        svc._urgent.append(old)
+    before = svc.compute_batches
+    svc._expire()
+    assert old.done and old.error == "expired" and old not in svc._urgent
+    assert svc.compute_batches == before
+    req = SolveRequest("r", "c", 0, 0, LAY, WindCondition(0.0, 5.0), "uniform")
+    assert svc._answer(req, 0, old).code.value == "busy"
+    svc.close()
