@@ -23,7 +23,7 @@ from pathlib import Path
 
 from tqdm import tqdm
 
-from .config import CfdConfig
+from .config import FIDELITIES, CfdConfig
 from .generate import DEFAULT_WORK_ROOT, SHARED_SEEDS, case_name, generate_layout_case, generate_one, reproduce
 from .runner import CfdError, OpenFoamMissingError, check_openfoam
 
@@ -43,7 +43,8 @@ def _parse_seeds(text: str) -> list[int]:
 
 
 def _cfg(args: argparse.Namespace) -> CfdConfig:
-    return CfdConfig(n=args.n, speed_ms=args.speed, steps_scale=args.steps_scale)
+    return CfdConfig(n=args.n, speed_ms=args.speed, steps_scale=args.steps_scale, fidelity=args.fidelity,
+                     steady_max_iters=args.steady_max_iters)
 
 
 def cmd_generate(args: argparse.Namespace) -> int:
@@ -59,7 +60,8 @@ def cmd_generate(args: argparse.Namespace) -> int:
     cfg_path = out / "generator_config.json"
     if cfg_path.exists():
         old = json.loads(cfg_path.read_text())
-        diff = sorted(k for k, v in cfg.to_json_dict().items() if old.get(k) != v)
+        defaults = CfdConfig().to_json_dict()  # a key written before it existed holds its default
+        diff = sorted(k for k, v in cfg.to_json_dict().items() if old.get(k, defaults[k]) != v)
         if diff:
             print(f"error: {out} holds cases made with other settings ({', '.join(f'{k}={old.get(k)}' for k in diff)}"
                   f"); never mix recipes in one data set: choose another --out", file=sys.stderr)
@@ -191,6 +193,10 @@ def main(argv: list[str] | None = None) -> int:
         sp.add_argument("--speed", type=float, default=5.0, help="inlet speed m/s (default 5)")
         sp.add_argument("--steps-scale", type=float, default=1.0,
                         help="factor on iteration counts and simulated times (1.0 for data; < 1 only for tests)")
+        sp.add_argument("--fidelity", choices=FIDELITIES, default="urans",
+                        help="urans: the ground truth (default); steady: stage 1 alone, the cheap low-fidelity label")
+        sp.add_argument("--steady-max-iters", type=int, default=CfdConfig.steady_max_iters,
+                        help="simpleFoam iteration cap (the URANS recipe: 1000; the steady label set: 500)")
         sp.add_argument("--work-dir", default=str(DEFAULT_WORK_ROOT), help="where case folders are built")
         sp.add_argument("--keep-cases", action="store_true", help="keep case folders after extraction")
 

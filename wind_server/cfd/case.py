@@ -24,6 +24,7 @@ from .mesh import block_mesh_dict, map_centres, margin_grading, solid_mask, topo
 from .runner import CfdError, check_openfoam, run_tool
 
 SOLVER_NAME = "OpenFOAM v1912 pimpleFoam URANS time-mean, kEpsilon"
+STEADY_SOLVER_NAME = "OpenFOAM v1912 simpleFoam steady, first-order upwind, kEpsilon (low fidelity)"
 
 
 @dataclass
@@ -153,6 +154,32 @@ def run_case(layout: Layout, angle_deg: float, cfg: CfdConfig, case_dir: str | P
     d_last.rename(case / "0")
     shutil.rmtree(case / "0" / "uniform", ignore_errors=True)
 
+    def grid(values: np.ndarray) -> np.ndarray:
+        g = np.zeros(n * n, dtype=np.float64)
+        g[flat] = values
+        return g.reshape(n, n).astype(np.float32)
+
+    steady_meta = {"steady_iterations": it, "steady_converged_residual": converged_residual,
+                   "steady_change_per_chunk": changes, "steady_final_residuals": final_residuals(steady_log),
+                   "L": L, "dx": dx, "n": n, "speed": cfg.speed_ms, "angle_deg": float(angle_deg), "nprocs": 1,
+                   "ncells": ncells, "ncells_district": int(flat.size),
+                   "info": {"total_cells_before_subset": total_before, "margin_cells": grading.n_cells,
+                            "margin_ratio": grading.ratio, "courtyard_cells_filled": int(len(extra)),
+                            "sides": classify_sides(angle_deg, cfg.side_threshold), "u_in": u_in.tolist(), **turb},
+                   "speed_ms": cfg.speed_ms, "settings": cfg.to_json_dict(), "case": str(case)}
+    if cfg.fidelity == "steady":
+        note("extract")
+        u0 = read_internal_field(case / "0" / "U", ncells)
+        p0, k0 = read_internal_field(case / "0" / "p", ncells), read_internal_field(case / "0" / "k", ncells)
+        out = CaseResult(grid(u0[cells, 0]), grid(u0[cells, 1]), grid(p0[cells]), grid(k0[cells]),
+                         solid.astype(np.uint8))
+        for name in ("ux", "uy", "p", "k"):
+            if not np.isfinite(getattr(out, name)).all():
+                raise CfdError(f"non-finite {name} in the steady field in {case}; see its simpleFoam logs")
+        out.meta = {**steady_meta, "mode": "steady", "solver": STEADY_SOLVER_NAME, "timings_wall": timer.wall,
+                    "timings_cpu": timer.cpu, "wall_time": time.perf_counter() - t_start}
+        return out
+
     # Stage 2: URANS from the steady field; the time-mean is the ground truth.
     note("pimpleFoam")
     end_s = cfg.spinup_s + cfg.average_s
@@ -169,11 +196,6 @@ def run_case(layout: Layout, angle_deg: float, cfg: CfdConfig, case_dir: str | P
         raise CfdError(f"pimpleFoam did not write the mean at t = {end_s:g} s in {case}; see log {run.log}")
     t_end, d_end = times[-1]
     note("extract")
-
-    def grid(values: np.ndarray) -> np.ndarray:
-        g = np.zeros(n * n, dtype=np.float64)
-        g[flat] = values
-        return g.reshape(n, n).astype(np.float32)
 
     u_mean = read_internal_field(d_end / "UMean", ncells)
     p_mean = read_internal_field(d_end / "pMean", ncells)

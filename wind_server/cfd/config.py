@@ -12,6 +12,8 @@ from typing import Any
 
 from protocol.layout import DISTRICT_SIZE_M
 
+FIDELITIES = ("urans", "steady")
+
 
 @dataclass(frozen=True)
 class CfdConfig:
@@ -39,6 +41,8 @@ class CfdConfig:
         steps_scale: factor on all iteration counts and simulated times (1.0 for data; < 1 for quick tests).
         write_precision: significant digits of written fields and cell centres (>= 10 for exact mapping).
         tool_timeout_s: wall-clock limit of a single OpenFOAM tool run, s.
+        fidelity: "urans" (the ground truth: steady start, then the URANS time-mean) or "steady" (the cheap
+            low-fidelity label: stage 1 alone, the steady first-order simpleFoam field, ~1/7 of the cost).
     """
 
     n: int = 128
@@ -61,6 +65,7 @@ class CfdConfig:
     steps_scale: float = 1.0
     write_precision: int = 10
     tool_timeout_s: float = 3600.0
+    fidelity: str = "urans"
 
     def __post_init__(self) -> None:
         if self.n < 4:
@@ -69,6 +74,8 @@ class CfdConfig:
             raise ValueError(f"CfdConfig.steps_scale: must be in (0, 10], got {self.steps_scale}")
         if self.speed_ms <= 0:
             raise ValueError(f"CfdConfig.speed_ms: must be > 0 m/s, got {self.speed_ms}")
+        if self.fidelity not in FIDELITIES:
+            raise ValueError(f"CfdConfig.fidelity: one of {FIDELITIES}, got {self.fidelity!r}")
         if self.write_precision < 10:
             raise ValueError("CfdConfig.write_precision: needs >= 10 digits for the exact cell-centre mapping")
 

@@ -38,6 +38,7 @@ class Case:
     p: np.ndarray         # float32
     source: str           # "shared" | "generated" | "store"
     wall_time_s: float = float("nan")
+    fidelity: str = "urans"   # "urans": the ground truth; "steady": the cheap low-fidelity label (CfdConfig.fidelity)
 
     @property
     def layout_key(self) -> str:
@@ -75,7 +76,7 @@ def load_case(path: str | Path, source: str = "") -> Case:
                     solid=d["solid"].astype(np.uint8),
                     ux=(d["Ux"] / speed).astype(np.float32), uy=(d["Uy"] / speed).astype(np.float32),
                     p=(d["p"] / speed ** 2).astype(np.float32), source=source,
-                    wall_time_s=float(meta.get("wall_time", float("nan"))))
+                    wall_time_s=float(meta.get("wall_time", float("nan"))), fidelity=str(meta.get("mode", "urans")))
 
 
 def case_files(dirs: list[Path]) -> list[tuple[Path, str]]:

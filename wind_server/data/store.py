@@ -32,6 +32,10 @@ STORE_PATH = Path(__file__).resolve().parents[2] / "data" / "wind_dataset_f16.np
 def save_store(cases: list[Case], path: Path = STORE_PATH) -> Path:
     if not cases:
         raise ValueError("no cases to store: the case folders are empty or missing")
+    fids = sorted({c.fidelity for c in cases})
+    if len(fids) > 1:
+        raise ValueError(f"cases of several fidelities {fids}: never mix recipes in one store; build one store per "
+                         "fidelity (--dirs of that fidelity's case folder, --out its own file)")
     n = cases[0].solid.shape[0]
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(path.stem + ".tmp.npz")
@@ -49,6 +53,7 @@ def save_store(cases: list[Case], path: Path = STORE_PATH) -> Path:
         names=np.array([c.name for c in cases]),
         sources=np.array([c.source for c in cases]),
         layouts=np.array([json.dumps(c.layout.to_json_dict()) for c in cases]),
+        fidelity=np.array(fids[0]),
     )
     tmp.replace(path)
     return path
@@ -61,6 +66,7 @@ def load_store(path: Path = STORE_PATH) -> list[Case]:
     with np.load(path, allow_pickle=False) as d:
         arr = {k: d[k] for k in d.files}     # each d[key] decompresses the whole member: read every one once
     n = int(arr["n"])
+    fidelity = str(arr["fidelity"]) if "fidelity" in arr else "urans"   # stores written before it: URANS only
     solid = np.unpackbits(arr["solid"], axis=-1, count=n).astype(np.uint8)
     out = []
     for i in range(len(arr["names"])):
@@ -69,7 +75,7 @@ def load_store(path: Path = STORE_PATH) -> list[Case]:
                         wind=WindCondition(float(arr["angle_deg"][i]), float(arr["speed_ms"][i])),
                         solid=solid[i], ux=arr["ux"][i].astype(np.float32), uy=arr["uy"][i].astype(np.float32),
                         p=arr["p"][i].astype(np.float32), source=f"store:{arr['sources'][i]}",
-                        wall_time_s=float(arr["wall_time_s"][i])))
+                        wall_time_s=float(arr["wall_time_s"][i]), fidelity=fidelity))
     return out
 
 
@@ -83,6 +89,10 @@ def load_all_cases(dirs: list[Path] | None = None, store: Path | None = STORE_PA
     seen = {_case_id(c) for c in folder}
     extra = [c for c in (load_store(store) if store is not None else []) if _case_id(c) not in seen]
     cases = sorted(folder + extra, key=lambda c: (c.name, c.wind.speed_ms))
+    low = [c.name for c in cases if c.fidelity != "urans"]
+    if dirs is None and low:
+        raise ValueError(f"{len(low)} low-fidelity cases (e.g. {low[0]}) among the URANS ground truth; keep them "
+                         "in their own folder and store (wind_server/surrogate/README.md)")
     if not cases:
         raise FileNotFoundError(f"no wind cases found: neither {STORE_PATH} nor case folders "
                                 f"{SHARED_DIR}, {GENERATED_DIR}; run the CFD generator or restore the store")

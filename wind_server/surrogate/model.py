@@ -27,6 +27,12 @@ class ModelConfig:
     norm: str = "group"          # "group": GroupNorm(4) after every conv; "none": plain conv + GELU (v0.1 model)
     channels: tuple[str, ...] = CHANNELS   # the input channels (wind_server.geometry); ALL_CHANNELS adds rays
     canonical: bool = False      # trained in the canonical frame (wind moved into [0, 45] deg by a symmetry)
+    fidelity_heads: bool = False  # a second output head for the low-fidelity (steady) labels: both heads share the
+                                  # network, training uses each sample's own head, inference the URANS head (0)
+
+    @property
+    def n_heads(self) -> int:
+        return 2 if self.fidelity_heads else 1
 
     def __post_init__(self) -> None:
         check_channels(self.channels)
@@ -83,7 +89,7 @@ class UNet(nn.Module):
         for i in range(cfg.depth - 1, -1, -1):
             self.dec.append(_block(c_prev + ch[i], ch[i], cfg.convs_per_level, cfg.norm))
             c_prev = ch[i]
-        self.head = nn.Conv2d(c_prev, cfg.out_channels, 1)
+        self.head = nn.Conv2d(c_prev, cfg.out_channels * cfg.n_heads, 1)
         self.pool = nn.MaxPool2d(2)
         self.up = nn.Upsample(scale_factor=2, mode="bilinear", align_corners=False)
 
@@ -107,7 +113,8 @@ def count_parameters(model: nn.Module) -> int:
 
 class SurrogateNet(nn.Module):
     """:class:`UNet` with the input/output normalisation as buffers: takes raw geometry channels, returns
-    (B, 3, N, N) u_x/U_in, u_y/U_in, p/U_in^2, zero where ``air`` is 0."""
+    (B, 3, N, N) u_x/U_in, u_y/U_in, p/U_in^2, zero where ``air`` is 0 (the URANS head; :meth:`forward_heads`
+    gives every head, (B, 3 * n_heads, N, N), head h in channels 3h..3h+2)."""
 
     in_mean: torch.Tensor        # buffers, registered in __init__
     in_std: torch.Tensor
@@ -122,7 +129,7 @@ class SurrogateNet(nn.Module):
         self.net = UNet(cfg, in_channels=n_net)
         self.register_buffer("in_mean", torch.zeros(cfg.in_channels))
         self.register_buffer("in_std", torch.ones(cfg.in_channels))
-        self.register_buffer("out_std", torch.ones(cfg.out_channels))
+        self.register_buffer("out_std", torch.ones(cfg.out_channels * cfg.n_heads))
         self.register_buffer("_label_values", torch.arange(5, dtype=torch.float32) / 4.0, persistent=False)
 
     def set_normalisation(self, in_mean: torch.Tensor, in_std: torch.Tensor, out_std: torch.Tensor) -> None:
@@ -131,6 +138,10 @@ class SurrogateNet(nn.Module):
         self.out_std.copy_(out_std)
 
     def forward(self, x: torch.Tensor, air: torch.Tensor) -> torch.Tensor:
+        out = self.forward_heads(x, air)
+        return out[:, :3] if out.shape[1] > 3 else out
+
+    def forward_heads(self, x: torch.Tensor, air: torch.Tensor) -> torch.Tensor:
         xn = (x - self.in_mean.view(1, -1, 1, 1)) / self.in_std.view(1, -1, 1, 1)
         if self.net.in_channels != x.shape[1]:  # scaled labels: sum_k k * onehot_k / 4
             lab = (xn[:, :5] * self._label_values.view(1, 5, 1, 1)).sum(dim=1, keepdim=True)

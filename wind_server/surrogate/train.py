@@ -51,7 +51,10 @@ class TrainConfig:
     chunk_minutes: float = 12.0
     save_minutes: float = 3.0
     max_train_cases: int = 0          # 0 = all (small values for tests)
-    pseudo: str = ""                  # npz of teacher-labelled districts (wind_server.surrogate.distill), "" = none
+    pseudo: str = ""                  # store npz of extra districts: teacher-labelled (wind_server.surrogate.distill)
+                                      # or low-fidelity OpenFOAM (data/wind_steady_f16.npz), "" = none
+    pseudo_symmetries: int = 1        # samples per extra district: 1 (as stored) or 8 (all symmetries)
+    pseudo_only: bool = False         # train on the extra districts alone (pre-training; validation stays URANS)
     init_from: str = ""               # checkpoint whose weights (and model config) start the run, "" = random
     train_layouts: int = 0            # > 0: only this many training layouts (a seeded random subset), validation
                                       # unchanged (benchmarks.wind_learning_curve)
@@ -68,6 +71,34 @@ def _normalisation(x: torch.Tensor, y: torch.Tensor, air: torch.Tensor, channels
     m = air.expand_as(y).bool()
     out_std = torch.stack([y[:, k][m[:, k]].std() for k in range(y.shape[1])])
     return mean, std, out_std
+
+
+def _normalisation_heads(x: torch.Tensor, y: torch.Tensor, air: torch.Tensor, head: torch.Tensor,
+                         mcfg: ModelConfig) -> tuple[torch.Tensor, ...]:
+    """:func:`_normalisation`; with ``fidelity_heads`` the output std of each head from its own samples."""
+    mean, std, out_std = _normalisation(x, y, air, mcfg.channels)
+    if not mcfg.fidelity_heads:
+        return mean, std, out_std
+    stds = []
+    for h in range(2):
+        sel = head == h
+        stds.append(_normalisation(x[:1], y[sel], air[sel], mcfg.channels)[2] if bool(sel.any()) else out_std)
+    return mean, std, torch.cat(stds)
+
+
+def _load_init(net: SurrogateNet, path: str) -> None:
+    """Start from a checkpoint's weights and normalisation. A model without fidelity heads starting a model
+    with them: both heads (weights and output std) begin as its one head."""
+    sd = torch.load(path, weights_only=True)["state_dict"]
+    mine = net.state_dict()
+    if sd["net.head.weight"].shape != mine["net.head.weight"].shape:
+        if not net.net.cfg.fidelity_heads or 2 * sd["net.head.weight"].shape[0] != mine["net.head.weight"].shape[0]:
+            raise ValueError(f"--init-from {path}: its output head {tuple(sd['net.head.weight'].shape)} does not "
+                             f"fit this model's {tuple(mine['net.head.weight'].shape)}")
+        sd = dict(sd)
+        for k in ("net.head.weight", "net.head.bias", "out_std"):
+            sd[k] = torch.cat([sd[k], sd[k]])
+    net.load_state_dict(sd)
 
 
 def evaluate(net: SurrogateNet, x: torch.Tensor, y: torch.Tensor, air: torch.Tensor, bs: int = 16) -> np.ndarray:
@@ -90,9 +121,14 @@ def _select(cases: list[Case], names: list[list[Any]]) -> list[Case]:
 
 
 def _add_pseudo(path: str, mcfg: ModelConfig, x: torch.Tensor, y: torch.Tensor, air: torch.Tensor,
-                real: list[Case]) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, int]:
-    """Append the teacher-labelled districts of ``path`` (one sample each, in the network's frame) to the
-    training tensors; raises ValueError if a pseudo district equals a real layout (it could leak a test layout)."""
+                real: list[Case], symmetries: int = 1, only: bool = False,
+                ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor, int]:
+    """Append the extra districts of ``path`` (teacher-labelled or low-fidelity CFD; ``symmetries`` samples each,
+    in the network's frame) to the training tensors, or use them alone (``only``); raises ValueError if an
+    extra district equals a real layout (it could leak a test layout). Also returns the extra samples' output
+    head (1 for low-fidelity labels of a model with ``fidelity_heads``, else 0)."""
+    if symmetries not in (1, 8):
+        raise ValueError(f"pseudo_symmetries must be 1 or 8, got {symmetries}")
     from wind_server.data.store import load_store
     p = Path(path)
     if not p.is_file():
@@ -101,8 +137,14 @@ def _add_pseudo(path: str, mcfg: ModelConfig, x: torch.Tensor, y: torch.Tensor, 
     clash = {c.layout_key for c in pseudo} & {c.layout_key for c in real}
     if clash:
         raise ValueError(f"--pseudo {p}: {len(clash)} districts equal CFD layouts (e.g. {sorted(clash)[0]})")
-    xp, yp, ap = build_tensors(pseudo, symmetries=(0,), channels=mcfg.channels, canonical=mcfg.canonical)
-    return torch.cat([x, xp]), torch.cat([y, yp]), torch.cat([air, ap]), len(pseudo)
+    xp, yp, ap = build_tensors(pseudo, symmetries=tuple(range(symmetries)), channels=mcfg.channels,
+                               canonical=mcfg.canonical)
+    head = 1 if mcfg.fidelity_heads and pseudo[0].fidelity != "urans" else 0
+    hp = torch.full((xp.shape[0],), head, dtype=torch.int64)
+    if only:
+        return xp, yp, ap, hp, len(pseudo)
+    h = torch.zeros(x.shape[0], dtype=torch.int64)
+    return torch.cat([x, xp]), torch.cat([y, yp]), torch.cat([air, ap]), torch.cat([h, hp]), len(pseudo)
 
 
 def export(net: SurrogateNet, mcfg: ModelConfig, tcfg: TrainConfig, meta: dict, path: Path) -> None:
@@ -170,14 +212,18 @@ def train(tcfg: TrainConfig, mcfg: ModelConfig, resume: bool, ckpt: Path, state_
         raise ValueError(f"need training and validation layouts, got {len(parts['train'])} / {len(parts['val'])}")
     xtr, ytr, atr = build_tensors(parts["train"], channels=mcfg.channels, canonical=mcfg.canonical)
     n_pseudo = 0
+    htr = torch.zeros(xtr.shape[0], dtype=torch.int64)
     if tcfg.pseudo:
-        xtr, ytr, atr, n_pseudo = _add_pseudo(tcfg.pseudo, mcfg, xtr, ytr, atr, cases)
+        xtr, ytr, atr, htr, n_pseudo = _add_pseudo(tcfg.pseudo, mcfg, xtr, ytr, atr, cases, tcfg.pseudo_symmetries,
+                                              tcfg.pseudo_only)
+    elif tcfg.pseudo_only:
+        raise ValueError("pseudo_only needs --pseudo (the districts to train on)")
     xva, yva, ava = build_tensors(parts["val"], channels=mcfg.channels, canonical=mcfg.canonical)
     net = SurrogateNet(mcfg)
     if state is None and tcfg.init_from:
-        net.load_state_dict(torch.load(tcfg.init_from, weights_only=True)["state_dict"])   # its normalisation too
+        _load_init(net, tcfg.init_from)   # its normalisation too
     elif state is None:
-        net.set_normalisation(*_normalisation(xtr, ytr, atr, mcfg.channels))
+        net.set_normalisation(*_normalisation_heads(xtr, ytr, atr, htr, mcfg))
     net = net.to(memory_format=torch.channels_last)  # type: ignore[call-overload]  # torch stubs omit memory_format
     opt = torch.optim.AdamW(net.parameters(), lr=tcfg.lr, weight_decay=tcfg.weight_decay)
     steps_per_epoch = math.ceil(xtr.shape[0] / tcfg.batch_size)
@@ -218,7 +264,10 @@ def train(tcfg: TrainConfig, mcfg: ModelConfig, resume: bool, ckpt: Path, state_
         for i in range(0, len(perm), tcfg.batch_size):
             j = torch.from_numpy(perm[i:i + tcfg.batch_size])
             xb = xtr[j].contiguous(memory_format=torch.channels_last)
-            loss = loss_fn(tcfg.loss, net(xb, atr[j]), ytr[j], atr[j], net.out_std, tcfg.p_weight)
+            pred = net.forward_heads(xb, atr[j])
+            if mcfg.fidelity_heads:   # each sample's own head: URANS (0) or low fidelity (1)
+                pred = torch.where(htr[j].view(-1, 1, 1, 1) == 1, pred[:, 3:], pred[:, :3])
+            loss = loss_fn(tcfg.loss, pred, ytr[j], atr[j], net.out_std[:3], tcfg.p_weight)
             opt.zero_grad(set_to_none=True)
             loss.backward()
             opt.step()
@@ -266,7 +315,10 @@ def main(argv: list[str] | None = None) -> int:
         "weight_decay": "AdamW decoupled weight decay",
         "max_train_cases": "use at most this many training cases (0 = all; small values for tests)",
         "train_layouts": "train on a seeded random subset of this many training layouts (validation unchanged)",
-        "pseudo": "npz of teacher-labelled districts (python -m wind_server.surrogate.distill)",
+        "pseudo": "store npz of extra districts: teacher-labelled (python -m wind_server.surrogate.distill) or "
+                  "low-fidelity OpenFOAM (data/wind_steady_f16.npz)",
+        "pseudo_symmetries": "samples per extra district: 1 (as stored) or 8 (all symmetries)",
+        "pseudo_only": "train on the extra districts alone (pre-training); validation stays on the URANS cases",
         "init_from": "start from this checkpoint's weights and model config"})
     ap.add_argument("--base-channels", type=int, default=m.base_channels)
     ap.add_argument("--depth", type=int, default=m.depth)
@@ -276,6 +328,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--rays", action="store_true", help="add the ray-distance input channels (geometry.RAY_CHANNELS)")
     ap.add_argument("--canonical", action="store_true",
                     help="train in the canonical frame (wind turned into [0, 45] deg; one sample per case)")
+    ap.add_argument("--fidelity-heads", action="store_true",
+                    help="a second output head trained on low-fidelity (steady) --pseudo labels; inference uses the "
+                         "URANS head")
     ap.add_argument("--checkpoint", type=Path, default=DEFAULT_CKPT)
     ap.add_argument("--state", type=Path, default=DEFAULT_STATE)
     ap.add_argument("--dirs", nargs="*", type=Path, default=None, help="case folders (default: shared + generated)")
@@ -285,10 +340,12 @@ def main(argv: list[str] | None = None) -> int:
         if not Path(a.init_from).is_file():
             ap.error(f"--init-from {a.init_from}: no such checkpoint")
         mcfg = ModelConfig.from_json_dict(torch.load(a.init_from, weights_only=True)["model_config"])
+        mcfg = replace(mcfg, fidelity_heads=mcfg.fidelity_heads or a.fidelity_heads)
     else:
         mcfg = ModelConfig.for_channels(a.rays, base_channels=a.base_channels, depth=a.depth,
                                         convs_per_level=a.convs_per_level,
-                                        label_encoding=a.label_encoding, norm=a.norm, canonical=a.canonical)
+                                        label_encoding=a.label_encoding, norm=a.norm, canonical=a.canonical,
+                                        fidelity_heads=a.fidelity_heads)
     if a.more_epochs and not a.resume:
         ap.error("--more-epochs extends a saved run: use it with --resume")
     print(json.dumps(train(tcfg, mcfg, a.resume, a.checkpoint, a.state, a.dirs, a.more_epochs)))

@@ -1,0 +1,81 @@
+"""Low-fidelity labels: the fidelity tag through case files and stores, and the two-head surrogate."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from wind_server.data.augment import transform_layout, transform_scalar
+from wind_server.data.cases import Case
+from wind_server.data.store import load_store, save_store
+from wind_server.surrogate.inference import Surrogate
+from wind_server.surrogate.model import ModelConfig, SurrogateNet
+from wind_server.surrogate.train import TrainConfig, _load_init, train
+
+
+def _steady_copy(c: Case, k: int) -> Case:
+    """A stand-in low-fidelity case on a rotated copy of the layout (a real steady label needs OpenFOAM)."""
+    return replace(c, name=f"steady_{k}", layout=transform_layout(c.layout, 1), fidelity="steady",
+                   solid=transform_scalar(c.solid, 1), ux=0.5 * c.ux, uy=0.5 * c.uy)
+
+
+def test_store_keeps_fidelity_and_refuses_mixing(tmp_path: Path) -> None:
+    from wind_server.data.store import load_all_cases
+    real = load_all_cases()[:2]
+    low = [_steady_copy(real[0], 0)]
+    path = save_store(low, tmp_path / "steady.npz")
+    assert [c.fidelity for c in load_store(path)] == ["steady"]
+    assert {c.fidelity for c in real} == {"urans"}
+    with pytest.raises(ValueError, match="never mix recipes"):
+        save_store(real + low, tmp_path / "mixed.npz")
+
+
+def test_two_heads_start_as_the_one_head_and_inference_uses_urans(tiny_checkpoint: Path) -> None:
+    """A one-head checkpoint starting a two-head model: both heads give the old prediction; forward() (what the
+    service traces) is the URANS head."""
+    blob = torch.load(tiny_checkpoint, weights_only=True)
+    cfg = replace(ModelConfig.from_json_dict(blob["model_config"]), fidelity_heads=True)
+    two = SurrogateNet(cfg)
+    _load_init(two, str(tiny_checkpoint))
+    one = Surrogate.load(tiny_checkpoint, precision="fp32").net
+    x, air = torch.randn(2, 10, 128, 128), torch.ones(2, 1, 128, 128)
+    with torch.inference_mode():
+        ref, both, head0 = one(x, air), two.forward_heads(x, air), two(x, air)
+    assert both.shape == (2, 6, 128, 128) and head0.shape == (2, 3, 128, 128)
+    torch.testing.assert_close(both[:, :3], ref, atol=1e-4, rtol=1e-4)
+    torch.testing.assert_close(both[:, 3:], ref, atol=1e-4, rtol=1e-4)
+    torch.testing.assert_close(head0, ref, atol=1e-4, rtol=1e-4)
+    with pytest.raises(ValueError, match="does not fit"):
+        _load_init(SurrogateNet(replace(cfg, out_channels=2)), str(tiny_checkpoint))
+
+
+def test_train_two_heads_on_low_fidelity_labels(tiny_checkpoint: Path, tmp_path: Path) -> None:
+    """One epoch of the real loop: 2 URANS cases x 8 + 2 steady districts x 8 on their own head; the exported
+    model loads in the service's Surrogate and predicts 3 channels. pseudo_only trains on the steady ones alone."""
+    from wind_server.data.store import load_all_cases
+    real = load_all_cases()[:2]
+    steady = tmp_path / "steady.npz"
+    save_store([_steady_copy(real[0], 0), _steady_copy(real[1], 1)], steady)
+    blob = torch.load(tiny_checkpoint, weights_only=True)
+    mcfg = replace(ModelConfig.from_json_dict(blob["model_config"]), fidelity_heads=True)
+    tcfg = TrainConfig(epochs=1, max_train_cases=2, pseudo=str(steady), pseudo_symmetries=8,
+                       init_from=str(tiny_checkpoint), lr=1e-4)
+    ck = tmp_path / "two.pt"
+    train(tcfg, mcfg, False, ck, tmp_path / "state.pt")
+    info = json.loads(ck.with_suffix(".json").read_text())
+    assert info["samples_per_epoch"] == 2 * 8 + 2 * 8 and info["model_config"]["fidelity_heads"] is True
+    assert len(info["normalisation"]["out_std"]) == 6
+    s = Surrogate.load(ck, precision="fp32")
+    out, _ = s.predict_world_normalised([real[0].layout], [real[0].wind])
+    assert out.shape == (1, 3, 128, 128) and np.isfinite(out).all()
+
+    pre = tmp_path / "pre.pt"
+    train(replace(tcfg, pseudo_only=True), mcfg, False, pre, tmp_path / "state2.pt")
+    assert json.loads(pre.with_suffix(".json").read_text())["samples_per_epoch"] == 2 * 8
+    with pytest.raises(ValueError, match="pseudo_only needs"):
+        train(replace(tcfg, pseudo="", pseudo_only=True), mcfg, False, tmp_path / "x.pt", tmp_path / "xs.pt")
