@@ -111,3 +111,29 @@ def test_oblique_wind_small_direct_run(tmp_path: Path) -> None:
     air = res.solid == 0
     assert res.meta["info"]["sides"] == {"west": "outlet", "east": "inlet", "south": "inlet", "north": "outlet"}
     assert res.ux[air].mean() < 0 < res.uy[air].mean()
+
+
+def test_sigterm_stops_parallel_generation_and_its_tools(tmp_path: Path) -> None:
+    """SIGTERM to a 2-worker generation: the queued cases are dropped and the running OpenFOAM tools die with
+    it (within seconds, not after the queue); no half-written case file is left."""
+    import signal
+    import time
+    out, work = tmp_path / "out", tmp_path / "work"
+    env = dict(os.environ, PYTHONPATH=str(REPO))
+    proc = subprocess.Popen([sys.executable, "-m", "wind_server.cfd", "generate", "--out", str(out), "--seeds",
+                             "10:30", "--n", "32", "--steps-scale", SCALE, "--workers", "2", "--work-dir", str(work)],
+                            cwd=REPO, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    time.sleep(4.0)
+    proc.send_signal(signal.SIGTERM)
+    assert proc.wait(timeout=15) != 0
+    time.sleep(0.5)
+    alive = subprocess.run(["pgrep", "-f", str(work)], capture_output=True, text=True).stdout.split()
+    tools = []   # OpenFOAM tools still running in this test's case folders (others on the machine are not ours)
+    for cwd in Path("/proc").glob("[0-9]*/cwd"):
+        try:
+            if str(cwd.resolve()).startswith(str(work)):
+                tools.append(cwd.parent.name)
+        except OSError:
+            continue
+    assert alive == [] and tools == [], f"processes left: generator {alive}, tools {tools}"
+    assert len(list(out.glob("case_*.npz"))) < 20 and not list(out.glob(".*tmp*"))

@@ -79,3 +79,20 @@ def test_train_two_heads_on_low_fidelity_labels(tiny_checkpoint: Path, tmp_path:
     assert json.loads(pre.with_suffix(".json").read_text())["samples_per_epoch"] == 2 * 8
     with pytest.raises(ValueError, match="pseudo_only needs"):
         train(replace(tcfg, pseudo="", pseudo_only=True), mcfg, False, tmp_path / "x.pt", tmp_path / "xs.pt")
+
+
+def test_gradient_loss_hand_computed() -> None:
+    """A 1 x 3 strip, all air: truth u_x = (0, 1, 0) has differences (1, -1); a flat prediction (1/3 each) has
+    (0, 0): relative gradient error ||(-1, 1)|| / ||(1, -1)|| = 1. The exact field scores 0."""
+    from wind_server.surrogate.losses import rel_l2_velocity_gradient
+    y = torch.zeros(1, 3, 1, 3)
+    y[0, 0, 0] = torch.tensor([0.0, 1.0, 0.0])
+    flat = torch.zeros_like(y)
+    flat[0, 0] = 1.0 / 3.0
+    air = torch.ones(1, 1, 1, 3)
+    assert float(rel_l2_velocity_gradient(flat, y, air)) == pytest.approx(1.0)
+    assert float(rel_l2_velocity_gradient(y, y, air)) == pytest.approx(0.0)
+    air[0, 0, 0, 2] = 0.0          # the last pair leaves the air: only the first difference counts
+    half = y.clone()
+    half[0, 0, 0, 1] = 0.5         # differences (0.5, -0.5) against (1, -1); only the first: 0.5 / 1
+    assert float(rel_l2_velocity_gradient(half, y, air)) == pytest.approx(0.5)

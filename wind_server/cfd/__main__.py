@@ -12,7 +12,9 @@ Exit status: 0 on success, 1 when any case failed, 2 on bad arguments or a missi
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
+import multiprocessing
 import os
 import signal
 import sys
@@ -95,17 +97,27 @@ def cmd_generate(args: argparse.Namespace) -> int:
                 except (CfdError, RuntimeError, ValueError) as e:
                     fail(s, e)
         else:
-            with ProcessPoolExecutor(max_workers=args.workers) as pool:
+            # each worker leads its own process group (its OpenFOAM tools join it), so stopping is one killpg each
+            pool = ProcessPoolExecutor(max_workers=args.workers, initializer=os.setpgrp)
+            try:
                 futs = {pool.submit(generate_one, s, out, cfg, work, args.tag, args.keep_cases): s for s in todo}
                 for f in as_completed(futs):
                     try:
                         report(f.result())
-                    except OpenFoamMissingError:
-                        for g in futs:
-                            g.cancel()
-                        raise
                     except (CfdError, RuntimeError, ValueError) as e:
+                        if isinstance(e, OpenFoamMissingError):
+                            raise
                         fail(futs[f], e)
+            except BaseException:
+                # SIGTERM / Ctrl-C / a missing install: drop the queued cases and stop the running ones with
+                # their OpenFOAM tools, instead of working through the queue (a worker treats SIGTERM as an error
+                # of one case and goes on); an unfinished case leaves no npz (atomic writes)
+                pool.shutdown(wait=False, cancel_futures=True)
+                for proc in multiprocessing.active_children():
+                    with contextlib.suppress(ProcessLookupError, PermissionError):
+                        os.killpg(proc.pid, signal.SIGKILL)
+                raise
+            pool.shutdown()
     finally:
         bar.close()
     n_ok = len(args.seeds) - len(failures)

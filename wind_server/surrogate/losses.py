@@ -8,7 +8,9 @@ from __future__ import annotations
 
 import torch
 
-LOSSES = ("mae", "mse", "rel_l2")
+LOSSES = ("mae", "mse", "rel_l2", "rel_l2_grad")
+GRAD_WEIGHT = 0.5
+"""Weight of the gradient term of ``rel_l2_grad`` against the field term."""
 
 
 def rel_l2_velocity(pred: torch.Tensor, y: torch.Tensor, air: torch.Tensor) -> torch.Tensor:
@@ -24,13 +26,29 @@ def rel_l2_pressure(pred: torch.Tensor, y: torch.Tensor, air: torch.Tensor) -> t
     return torch.sqrt(err / ref)
 
 
+def rel_l2_velocity_gradient(pred: torch.Tensor, y: torch.Tensor, air: torch.Tensor) -> torch.Tensor:
+    """(B,) relative L2 of the velocity's finite differences (x and y, between neighbouring air cells):
+    ||grad u_hat - grad u|| / ||grad u||. Penalises a field that is right on average but smooth where the truth
+    has jets and shear layers."""
+    ex = (air[:, :, :, 1:] * air[:, :, :, :-1])
+    ey = (air[:, :, 1:, :] * air[:, :, :-1, :])
+    dpx, dyx = pred[:, :2, :, 1:] - pred[:, :2, :, :-1], y[:, :2, :, 1:] - y[:, :2, :, :-1]
+    dpy, dyy = pred[:, :2, 1:, :] - pred[:, :2, :-1, :], y[:, :2, 1:, :] - y[:, :2, :-1, :]
+    err = ((dpx - dyx) ** 2 * ex).sum(dim=(1, 2, 3)) + ((dpy - dyy) ** 2 * ey).sum(dim=(1, 2, 3))
+    ref = (dyx ** 2 * ex).sum(dim=(1, 2, 3)) + (dyy ** 2 * ey).sum(dim=(1, 2, 3))
+    return torch.sqrt(err / ref.clamp_min(1e-12))
+
+
 def loss_fn(name: str, pred: torch.Tensor, y: torch.Tensor, air: torch.Tensor, out_std: torch.Tensor,
             p_weight: float = 0.25) -> torch.Tensor:
     """Scalar loss. 'mae' / 'mse': mean |.| / (.)^2 of the std-normalised error over air cells and channels
     (the p channel weighted by ``p_weight``); 'rel_l2': mean per-case velocity relative L2 + p_weight x the
-    pressure's."""
-    if name == "rel_l2":
-        return (rel_l2_velocity(pred, y, air) + p_weight * rel_l2_pressure(pred, y, air)).mean()
+    pressure's; 'rel_l2_grad': 'rel_l2' + ``GRAD_WEIGHT`` x the velocity gradient's relative L2."""
+    if name in ("rel_l2", "rel_l2_grad"):
+        base = rel_l2_velocity(pred, y, air) + p_weight * rel_l2_pressure(pred, y, air)
+        if name == "rel_l2_grad":
+            base = base + GRAD_WEIGHT * rel_l2_velocity_gradient(pred, y, air)
+        return base.mean()
     w = torch.tensor([1.0, 1.0, p_weight], dtype=pred.dtype).view(1, 3, 1, 1)
     e = (pred - y) / out_std.view(1, 3, 1, 1)
     e = e.abs() if name == "mae" else e ** 2
