@@ -73,7 +73,7 @@ def run(cfg: LowFiConfig) -> dict[str, Any]:
             f.result()
     path = cfg.checkpoint if Path(cfg.checkpoint).is_absolute() else ROOT / cfg.checkpoint
     model = Surrogate.load(path, threads=1, precision=cfg.precision)
-    rows = []
+    rows: list[dict[str, Any]] = []
     for c in cases:
         arrays, _, meta = load_case(out_dir / f"{c.name}.npz")
         s = float(meta["speed_ms"])

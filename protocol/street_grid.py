@@ -70,6 +70,24 @@ class StreetGridConfig:
         return d
 
 
+STREET_STREAM = 0x53545245  # "STRE": second entropy word of a random street grid's rng
+
+
+def random_street_grid(seed: int) -> StreetGridConfig:
+    """A Manhattan-like variant for training data (never the validation grid's exact parameters): long block
+    sides 300-900 ft, short 150-400 ft, avenues 60-150 ft, cross streets 40-100 ft, the long side along x or y
+    (even odds), the grid's origin uniform over one period, heights seeded by ``seed``; drawn with
+    ``default_rng((seed, STREET_STREAM))``."""
+    rng = np.random.default_rng((seed, STREET_STREAM))
+    long_ft, short_ft = rng.uniform(300.0, 900.0), rng.uniform(150.0, 400.0)
+    avenue_ft, street_ft = rng.uniform(60.0, 150.0), rng.uniform(40.0, 100.0)
+    bx, by = (long_ft, short_ft) if rng.uniform() < 0.5 else (short_ft, long_ft)
+    ox, oy = -rng.uniform(0.0, bx + avenue_ft), -rng.uniform(0.0, by + street_ft)
+    return StreetGridConfig(block_x_ft=round(bx, 3), block_y_ft=round(by, 3), avenue_ft=round(avenue_ft, 3),
+                            street_ft=round(street_ft, 3), origin_x_ft=round(ox, 3), origin_y_ft=round(oy, 3),
+                            height_seed=seed)
+
+
 def wind_from_azimuth(phi_deg: float, speed_ms: float, grid_north_offset_deg: float) -> WindCondition:
     """The wind condition, in the grid's frame, of a wind blowing FROM true azimuth ``phi_deg`` (0 = north,
     clockwise), e.g. 315 for the northwest."""

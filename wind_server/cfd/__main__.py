@@ -26,7 +26,15 @@ from pathlib import Path
 from tqdm import tqdm
 
 from .config import FIDELITIES, CfdConfig
-from .generate import DEFAULT_WORK_ROOT, SHARED_SEEDS, case_name, generate_layout_case, generate_one, reproduce
+from .generate import (
+    DEFAULT_WORK_ROOT,
+    LAYOUT_KINDS,
+    SHARED_SEEDS,
+    case_name,
+    generate_layout_case,
+    generate_one,
+    reproduce,
+)
 from .runner import CfdError, OpenFoamMissingError, check_openfoam
 
 
@@ -91,7 +99,7 @@ def cmd_generate(args: argparse.Namespace) -> int:
         if args.workers <= 1:
             for s in todo:
                 try:
-                    report(generate_one(s, out, cfg, work, args.tag, args.keep_cases))
+                    report(generate_one(s, out, cfg, work, args.tag, args.keep_cases, args.layouts))
                 except OpenFoamMissingError:
                     raise
                 except (CfdError, RuntimeError, ValueError) as e:
@@ -100,7 +108,8 @@ def cmd_generate(args: argparse.Namespace) -> int:
             # each worker leads its own process group (its OpenFOAM tools join it), so stopping is one killpg each
             pool = ProcessPoolExecutor(max_workers=args.workers, initializer=os.setpgrp)
             try:
-                futs = {pool.submit(generate_one, s, out, cfg, work, args.tag, args.keep_cases): s for s in todo}
+                futs = {pool.submit(generate_one, s, out, cfg, work, args.tag, args.keep_cases, args.layouts): s
+                        for s in todo}
                 for f in as_completed(futs):
                     try:
                         report(f.result())
@@ -114,6 +123,8 @@ def cmd_generate(args: argparse.Namespace) -> int:
                 # of one case and goes on); an unfinished case leaves no npz (atomic writes)
                 pool.shutdown(wait=False, cancel_futures=True)
                 for proc in multiprocessing.active_children():
+                    if proc.pid is None:
+                        continue
                     with contextlib.suppress(ProcessLookupError, PermissionError):
                         os.killpg(proc.pid, signal.SIGKILL)
                 raise
@@ -217,6 +228,8 @@ def main(argv: list[str] | None = None) -> int:
     g.add_argument("--seeds", required=True, type=_parse_seeds, help="A:B (half-open) or a,b,c")
     g.add_argument("--workers", type=int, default=1, help="parallel cases (one core each)")
     g.add_argument("--tag", default="gen", help="tag stored in meta_json (default 'gen')")
+    g.add_argument("--layouts", choices=LAYOUT_KINDS, default="random",
+                   help="random: 49-building districts (default); streets: Manhattan-like street grids")
     common(g)
     r = sub.add_parser("reproduce", help="rebuild stored cases and compare the velocity")
     r.add_argument("cases", nargs="+", help="case npz files (e.g. data/cfd/openfoam-urans-128/case_SSSSSSS.npz)")

@@ -61,9 +61,24 @@ def save_case_npz(path: Path, res: CaseResult, layout_json: dict[str, Any]) -> N
             tmp.unlink()
 
 
+LAYOUT_KINDS = ("random", "streets")
+"""What a seed draws: ``random`` the data set's 49-building districts (``random_layout``), ``streets`` a
+Manhattan-like street grid (``protocol.street_grid.random_street_grid``)."""
+
+
+def layout_for_seed(seed: int, kind: str = "random") -> Layout:
+    if kind == "random":
+        return random_layout(seed)
+    if kind == "streets":
+        from protocol.street_grid import random_street_grid, street_grid_layout
+        return street_grid_layout(random_street_grid(seed))
+    raise ValueError(f"layout kind {kind!r}: use one of {LAYOUT_KINDS}")
+
+
 def generate_one(seed: int, out_dir: str | Path, cfg: CfdConfig, work_root: str | Path, tag: str,
-                 keep_case: bool = False) -> dict[str, Any]:
-    """Generate ``out_dir/case_SSSSSSS.npz`` for one layout seed (skipped when it exists).
+                 keep_case: bool = False, kind: str = "random") -> dict[str, Any]:
+    """Generate ``out_dir/case_SSSSSSS.npz`` for one layout seed (skipped when it exists); ``kind``: what the
+    seed draws (``LAYOUT_KINDS``).
 
     Returns ``{"seed", "status": "done"|"skipped", "wall_s", "path"}``. On failure the case folder is kept and
     the CfdError names its log.
@@ -73,13 +88,13 @@ def generate_one(seed: int, out_dir: str | Path, cfg: CfdConfig, work_root: str 
         return {"seed": seed, "status": "skipped", "wall_s": 0.0, "path": str(out)}
     if seed in SHARED_SEEDS:
         raise ValueError(f"seed {seed} belongs to the shared data set (1000-1044); choose seeds outside that range")
-    lj = layout_json_ft(random_layout(seed))
+    lj = layout_json_ft(layout_for_seed(seed, kind))
     layout, _ = Layout.from_json_dict(lj)  # mesh exactly what is stored, so a reproduction meshes the same
     angle = wind_angle_for_seed(seed)
     case_dir = Path(work_root) / f"{case_name(seed)}.{os.getpid()}"
     t0 = time.perf_counter()
     res = run_case(layout, angle, replace(cfg, district_size_m=layout.district_size_m), case_dir)
-    res.meta.update({"tag": tag, "seed": seed, "generator": "wind_server.cfd",
+    res.meta.update({"tag": tag, "seed": seed, "generator": "wind_server.cfd", "layout_kind": kind,
                      "angle_rng": f"default_rng(({seed}, {ANGLE_STREAM:#x})).uniform(0, 360), rounded 1e-3"})
     save_case_npz(out, res, lj)
     if not keep_case:
