@@ -9,6 +9,9 @@ analytic wake model, the uniform free stream; OpenFOAM is the truth. Metrics ove
 * relative L2 of the velocity vector field per case: mean and 95th percentile;
 * mean absolute speed error in m/s at a 10 m/s inlet (Reynolds scaling: 10 x the U/U_in error);
 * strong-wind zone |U| >= 1.2 U_in: IoU and recall, pooled over all cells of all test cases.
+The four Manhattan validation cases (data/manhattan/cfd, a street grid outside the training distribution; none
+trained on) are scored the same way, each on its own over its 8 symmetries (``manhattan``).
+``--surrogate-only``: skip the baselines (the per-building superposition is most of the run time).
 Writes results/wind_accuracy.json (keys below + config) and results/wind_accuracy.png.
 """
 
@@ -37,6 +40,33 @@ class AccuracyConfig:
     threads: int = 1      # 2 threads are slower beside the background CFD generator (benchmarks.wind_speed)
     seed: int = 0
     precision: str = "auto"   # the service's default (wind_server.surrogate.inference.resolve_precision)
+    surrogate_only: bool = False
+
+
+def symmetric_items(cases: list, syms: list[int]) -> list[tuple]:
+    """(name, sym, layout, unit wind, truth ux, uy, air) for every case under every symmetry in ``syms``."""
+    from protocol.layout import WindCondition
+    from wind_server.data.augment import transform_layout, transform_scalar, transform_vector, transform_wind
+    items = []
+    for c in cases:
+        for s in syms:
+            ux, uy = transform_vector(c.ux, c.uy, s)
+            air = transform_scalar(c.solid, s) == 0
+            items.append((c.name, s, transform_layout(c.layout, s),
+                          WindCondition(transform_wind(c.wind, s).angle_deg, 1.0), ux, uy, air))
+    return items
+
+
+def manhattan_metrics(model, cfg: "AccuracyConfig") -> dict:
+    """Per Manhattan validation case (data/manhattan/cfd): the surrogate's metrics over its 8 symmetries."""
+    from benchmarks.validation import ValidationConfig, manhattan_cases
+    out = {}
+    for c, _ in manhattan_cases(ValidationConfig()):
+        items = symmetric_items([c], [0] if cfg.quick else list(range(8)))
+        preds = [(f.ux, f.uy) for f in (model.predict([it[2]], [it[3]])[0] for it in items)]
+        m = metrics(preds, [(it[4], it[5], it[6]) for it in items], cfg)
+        out[c.name] = {k: v for k, v in m.items() if k != "per_case_rel_l2"}
+    return out
 
 
 def metrics(pred: list[tuple[np.ndarray, np.ndarray]], truth: list, cfg: AccuracyConfig) -> dict:
@@ -63,17 +93,17 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", default=str(ROOT / "results" / "wind_accuracy.json"),
                     help="JSON path; the PNG goes beside it with the same stem")
     ap.add_argument("--precision", choices=("auto", "fp32", "bf16"), default=AccuracyConfig.precision)
+    ap.add_argument("--surrogate-only", action="store_true", help="skip the baselines (fast; for experiments)")
     a = ap.parse_args(argv)
-    cfg = AccuracyConfig(checkpoint=a.checkpoint, quick=a.quick, precision=a.precision)
+    cfg = AccuracyConfig(checkpoint=a.checkpoint, quick=a.quick, precision=a.precision,
+                         surrogate_only=a.surrogate_only)
 
     import torch
     from tqdm import tqdm
 
-    from protocol.layout import WindCondition
     from wind_server.baselines.analytic import analytic_field
     from wind_server.baselines.superposition import superposition_field
     from wind_server.baselines.uniform import uniform_field
-    from wind_server.data.augment import transform_layout, transform_scalar, transform_vector, transform_wind
     from wind_server.data.splits import assign_split
     from wind_server.data.store import load_all_cases
     from wind_server.surrogate.inference import Surrogate
@@ -88,15 +118,10 @@ def main(argv: list[str] | None = None) -> int:
     syms = [0] if cfg.quick else list(range(8))
     if cfg.quick:
         test = test[:2]
-    items = []  # (name, sym, layout, unit wind, truth ux, uy, air)
-    for c in test:
-        for s in syms:
-            ux, uy = transform_vector(c.ux, c.uy, s)
-            air = transform_scalar(c.solid, s) == 0
-            items.append((c.name, s, transform_layout(c.layout, s), WindCondition(transform_wind(c.wind, s).angle_deg, 1.0),
-                          ux, uy, air))
+    items = symmetric_items(test, syms)
     truth = [(it[4], it[5], it[6]) for it in items]
-    preds: dict[str, list] = {"surrogate": [], "superposition": [], "analytic": [], "uniform": []}
+    preds: dict[str, list] = {"surrogate": []} if cfg.surrogate_only else {
+        "surrogate": [], "superposition": [], "analytic": [], "uniform": []}
     times: dict[str, float] = {k: 0.0 for k in preds}
     for it in tqdm(items, desc="test cases", unit="case", file=sys.stderr):
         lay, w = it[2], it[3]
@@ -104,6 +129,8 @@ def main(argv: list[str] | None = None) -> int:
         f = model.predict([lay], [w])[0]
         times["surrogate"] += time.perf_counter() - t0
         preds["surrogate"].append((f.ux, f.uy))
+        if cfg.surrogate_only:
+            continue
         t0 = time.perf_counter()
         f = superposition_field(model, lay, w)
         times["superposition"] += time.perf_counter() - t0
@@ -120,9 +147,10 @@ def main(argv: list[str] | None = None) -> int:
         "surrogate_rel_l2_p95": res["surrogate"]["rel_l2_p95"],
         "surrogate_strong_iou": res["surrogate"]["strong_iou"],
         "surrogate_strong_recall": res["surrogate"]["strong_recall"],
-        "superposition_rel_l2_mean": res["superposition"]["rel_l2_mean"],
-        "uniform_rel_l2_mean": res["uniform"]["rel_l2_mean"],
-        "analytic_rel_l2_mean": res["analytic"]["rel_l2_mean"],
+        **({} if cfg.surrogate_only else {
+            "superposition_rel_l2_mean": res["superposition"]["rel_l2_mean"],
+            "uniform_rel_l2_mean": res["uniform"]["rel_l2_mean"],
+            "analytic_rel_l2_mean": res["analytic"]["rel_l2_mean"]}),
         "test_layouts": len({c.layout_key for c in test}),
         "test_cases": len(items),
         "models": {k: {m: v for m, v in r.items() if m != "per_case_rel_l2"} | {"s_per_case": times.get(k, 0) / len(items)}
@@ -137,10 +165,15 @@ def main(argv: list[str] | None = None) -> int:
         print(f"{k:<15}{r['rel_l2_mean']:>11.4f}{r['rel_l2_p95']:>10.4f}{r['speed_mae_ms_at_10']:>15.3f}"
               f"{r['strong_iou']:>11.3f}{r['strong_recall']:>8.3f}")
     print(f"test layouts {out['test_layouts']}, cases {len(items)} (x{len(syms)} symmetries)")
+    out["manhattan"] = manhattan_metrics(model, cfg)
+    for k, r in out["manhattan"].items():
+        print(f"{k:<18}{r['rel_l2_mean']:>8.4f}{r['rel_l2_p95']:>10.4f}{r['speed_mae_ms_at_10']:>15.3f}"
+              f"{r['strong_iou']:>11.3f}{r['strong_recall']:>8.3f}")
     out_path = Path(a.out)
     out_path.parent.mkdir(parents=True, exist_ok=True)
     out_path.write_text(json.dumps(out, indent=1))
-    _figure(items, preds, res, out_path.with_suffix(".png"))
+    if not cfg.surrogate_only:
+        _figure(items, preds, res, out_path.with_suffix(".png"))
     return 0
 
 
