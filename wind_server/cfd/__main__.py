@@ -166,7 +166,7 @@ def cmd_layout(args: argparse.Namespace) -> int:
         return 2
     failures = 0
     for name, (angle, speed) in tqdm(cases.items(), desc="openfoam cases", unit="case", dynamic_ncols=True):
-        cfg = CfdConfig(n=args.n, speed_ms=speed, steps_scale=args.steps_scale)
+        cfg = replace(_cfg(args), speed_ms=speed)
         try:
             r = generate_layout_case(layout, angle, name, args.out, cfg, Path(args.work_dir), args.tag,
                                      str(args.layout), args.keep_cases)
