@@ -137,3 +137,22 @@ def test_sigterm_stops_parallel_generation_and_its_tools(tmp_path: Path) -> None
             continue
     assert alive == [] and tools == [], f"processes left: generator {alive}, tools {tools}"
     assert len(list(out.glob("case_*.npz"))) < 20 and not list(out.glob(".*tmp*"))
+
+
+def test_steady_fidelity_stops_after_simplefoam(tmp_path: Path) -> None:
+    """``fidelity="steady"``: the low-fidelity label is stage 1 alone (no pimpleFoam run), with the same mesh and
+    extraction as the truth, tagged ``mode: steady``; the stored case loads as a steady Case."""
+    from wind_server.cfd.generate import save_case_npz
+    from wind_server.data.cases import load_case
+    layout = Layout(np.array([[300.0, 300.0, 420.0, 400.0]]))
+    res = run_case(layout, 30.0, CfdConfig(n=N, steps_scale=0.1, fidelity="steady"), tmp_path / "case")
+    assert res.meta["mode"] == "steady" and "pimpleFoam" not in res.meta["timings_wall"]
+    assert res.meta["steady_iterations"] >= 5 and "simpleFoam" in res.meta["timings_wall"]
+    air = res.solid == 0
+    assert np.isfinite(res.ux).all() and res.ux[air].mean() > 0 and res.uy[air].mean() > 0
+    assert (res.ux[~air] == 0).all()
+    path = tmp_path / "case_0000001.npz"
+    save_case_npz(path, res, layout_json_ft(layout))
+    assert load_case(path).fidelity == "steady"
+    with pytest.raises(ValueError, match="fidelity"):
+        CfdConfig(fidelity="les")

@@ -210,25 +210,8 @@ def run_case(layout: Layout, angle_deg: float, cfg: CfdConfig, case_dir: str | P
     if earlier:
         window_change = rel_l2(u_mean[cells, :2], district_u(earlier[-1][1], "UMean"))
 
-    out.meta = {
-        "steady_iterations": it,
-        "steady_converged_residual": converged_residual,
-        "steady_change_per_chunk": changes,
-        "steady_final_residuals": final_residuals(steady_log),
-        "mean_change_last_window": window_change,
-        "urans_steps": urans_steps,
-        "urans_time": [cfg.spinup_s, cfg.average_s],
-        "L": L, "dx": dx, "n": n, "speed": cfg.speed_ms, "angle_deg": float(angle_deg),
-        "mode": "urans", "nprocs": 1, "ncells": ncells, "ncells_district": int(flat.size),
-        "timings_wall": timer.wall, "timings_cpu": timer.cpu,
-        "wall_time": time.perf_counter() - t_start,
-        "case": str(case),
-        "info": {"total_cells_before_subset": total_before, "margin_cells": grading.n_cells,
-                 "margin_ratio": grading.ratio, "courtyard_cells_filled": int(len(extra)),
-                 "sides": classify_sides(angle_deg, cfg.side_threshold),
-                 "u_in": u_in.tolist(), "t_end": t_end, **turb},
-        "speed_ms": cfg.speed_ms,
-        "solver": SOLVER_NAME,
-        "settings": cfg.to_json_dict(),
-    }
+    out.meta = {**steady_meta, "mean_change_last_window": window_change, "urans_steps": urans_steps,
+                "urans_time": [cfg.spinup_s, cfg.average_s], "mode": "urans", "solver": SOLVER_NAME,
+                "timings_wall": timer.wall, "timings_cpu": timer.cpu, "wall_time": time.perf_counter() - t_start,
+                "info": {**steady_meta["info"], "t_end": t_end}}
     return out
