@@ -159,7 +159,7 @@ def run_case(layout: Layout, angle_deg: float, cfg: CfdConfig, case_dir: str | P
         g[flat] = values
         return g.reshape(n, n).astype(np.float32)
 
-    steady_meta = {"steady_iterations": it, "steady_converged_residual": converged_residual,
+    steady_meta: dict[str, Any] = {"steady_iterations": it, "steady_converged_residual": converged_residual,
                    "steady_change_per_chunk": changes, "steady_final_residuals": final_residuals(steady_log),
                    "L": L, "dx": dx, "n": n, "speed": cfg.speed_ms, "angle_deg": float(angle_deg), "nprocs": 1,
                    "ncells": ncells, "ncells_district": int(flat.size),
