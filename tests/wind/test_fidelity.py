@@ -96,3 +96,21 @@ def test_gradient_loss_hand_computed() -> None:
     half = y.clone()
     half[0, 0, 0, 1] = 0.5         # differences (0.5, -0.5) against (1, -1); only the first: 0.5 / 1
     assert float(rel_l2_velocity_gradient(half, y, air)) == pytest.approx(0.5)
+
+
+def test_service_runs_the_urans_head_alone(tiny_checkpoint: Path, tmp_path: Path) -> None:
+    """Surrogate.load of a two-head checkpoint serves a one-head network with the URANS head's output."""
+    from wind_server.surrogate.inference import urans_head_only
+    from wind_server.surrogate.train import export
+    blob = torch.load(tiny_checkpoint, weights_only=True)
+    cfg = replace(ModelConfig.from_json_dict(blob["model_config"]), fidelity_heads=True)
+    torch.manual_seed(1)
+    two = SurrogateNet(cfg)
+    one = urans_head_only(two)
+    assert not one.net.cfg.fidelity_heads and one.out_std.shape == (3,)
+    x, air = torch.randn(1, 10, 128, 128), torch.ones(1, 1, 128, 128)
+    with torch.inference_mode():
+        torch.testing.assert_close(one(x, air), two(x, air), atol=1e-5, rtol=1e-5)
+    path = tmp_path / "two.pt"
+    export(two, cfg, TrainConfig(), {}, path)
+    assert not Surrogate.load(path, precision="fp32").net.net.cfg.fidelity_heads

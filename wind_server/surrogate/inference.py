@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import time
 import warnings
+from dataclasses import replace
 from pathlib import Path
 from typing import Sequence
 
@@ -47,6 +48,20 @@ def resolve_precision(precision: str) -> str:
         return precision
     amx = getattr(torch.cpu, "_is_amx_tile_supported", None)
     return "bf16" if amx is not None and bool(amx()) else "fp32"
+
+
+def urans_head_only(net: SurrogateNet) -> SurrogateNet:
+    """The network the service runs: a model trained with fidelity heads keeps only its URANS head (the
+    low-fidelity head only teaches the shared layers during training); same output as ``net(x, air)``."""
+    if not net.net.cfg.fidelity_heads:
+        return net
+    cfg = replace(net.net.cfg, fidelity_heads=False)
+    one = SurrogateNet(cfg)
+    sd = dict(net.state_dict())
+    for k in ("net.head.weight", "net.head.bias", "out_std"):
+        sd[k] = sd[k][:cfg.out_channels]
+    one.load_state_dict(sd)
+    return one
 
 
 class Surrogate:
@@ -103,7 +118,7 @@ class Surrogate:
             raise ValueError(f"{path}: channels {list(channels)} differ from its model_config's {list(cfg.channels)}")
         net = SurrogateNet(cfg)
         net.load_state_dict(blob["state_dict"])
-        return Surrogate(net, source=str(path), precision=precision)
+        return Surrogate(urans_head_only(net), source=str(path), precision=precision)
 
     def frames(self, winds: Sequence[WindCondition]) -> list[int]:
         """Per case the symmetry into the network's frame: the canonical one (wind in [0, 45] deg) for a model
