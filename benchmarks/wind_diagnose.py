@@ -12,7 +12,6 @@ the next model, not a target.
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 import time
 from dataclasses import asdict, dataclass
@@ -20,6 +19,8 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from benchmarks.results import write_result
 
 ROOT = Path(__file__).resolve().parents[1]
 REGIONS = ("edge", "wall", "jet", "wake", "open")
@@ -124,10 +125,7 @@ def main(argv: list[str] | None = None) -> int:
         f"{k}: " + "/".join("-" if v[sp]["rel_l2_mean"] is None else f"{v[sp]['rel_l2_mean']:.3f}"
                             for sp in ("train", "val", "test")) for k, v in res["by_angle_mod_90"].items())
           + "  (train/val/test)")
-    out = Path(a.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps(res, indent=1) + "\n")
-    print(f"wrote {out}")
+    write_result(res, a.out)
     return 0
 
 

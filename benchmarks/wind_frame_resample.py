@@ -13,13 +13,14 @@ network. Two interpolations: plain bilinear (solid cells count as zero velocity)
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 import time
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from benchmarks.results import write_result
 
 ROOT = Path(__file__).resolve().parents[1]
 SCALES = (0.5, 0.75, 1.0, float(np.sqrt(2.0)))
@@ -97,10 +98,7 @@ def main(argv: list[str] | None = None) -> int:
     for r in res["rows"]:
         print(f"{r['interpolation']:<22}{r['cell_m']:>8.2f}{r['round_trip_rel_l2_mean']:>18.4f}"
               f"{r['round_trip_rel_l2_max']:>8.4f}{r['cells_vs_128_mean']:>16.2f}")
-    out = Path(a.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps(res, indent=1) + "\n")
-    print(f"wrote {out}")
+    write_result(res, a.out)
     return 0
 
 

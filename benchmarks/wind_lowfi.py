@@ -12,7 +12,6 @@ case's. Prints a table and writes JSON.
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 import time
 from concurrent.futures import ProcessPoolExecutor, as_completed
@@ -21,6 +20,8 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from benchmarks.results import write_result
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -121,10 +122,7 @@ def main(argv: list[str] | None = None) -> int:
     print(f"URANS truth: {uw if uw is None else round(uw, 1)} s/case; steady converged in "
           f"{res['steady_converged_share']:.0%} of {res['cases']} cases (converged {res['steady_rel_l2_mean_converged']}, "
           f"capped {res['steady_rel_l2_mean_capped']})")
-    out = Path(a.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps(res, indent=1) + "\n")
-    print(f"wrote {out}")
+    write_result(res, a.out)
     return 0
 
 
