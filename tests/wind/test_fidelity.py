@@ -114,3 +114,23 @@ def test_service_runs_the_urans_head_alone(tiny_checkpoint: Path, tmp_path: Path
     path = tmp_path / "two.pt"
     export(two, cfg, TrainConfig(), {}, path)
     assert not Surrogate.load(path, precision="fp32").net.net.cfg.fidelity_heads
+
+
+def test_store_build_can_exclude_a_frozen_store(tmp_path: Path) -> None:
+    """``store build --exclude F`` writes only the folder's cases that F does not hold."""
+    import shutil
+
+    from wind_server.data.cases import GENERATED_DIR
+    from wind_server.data.store import main
+    files = sorted(GENERATED_DIR.glob("case_*.npz"))[:3]
+    folder = tmp_path / "cases"
+    folder.mkdir()
+    for f in files:
+        shutil.copy(f, folder)
+    frozen = tmp_path / "frozen.npz"
+    assert main(["build", "--dirs", str(folder), "--out", str(frozen)]) == 0
+    (folder / files[0].name).unlink()
+    shutil.copy(sorted(GENERATED_DIR.glob("case_*.npz"))[3], folder)
+    more = tmp_path / "more.npz"
+    assert main(["build", "--dirs", str(folder), "--out", str(more), "--exclude", str(frozen)]) == 0
+    assert [c.name for c in load_store(more)] == [sorted(GENERATED_DIR.glob("case_*.npz"))[3].stem]

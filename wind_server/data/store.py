@@ -128,10 +128,15 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("command", choices=["build", "reynolds", "info"])
     ap.add_argument("--dirs", nargs="*", type=Path, default=None, help="case folders (default: shared + generated)")
     ap.add_argument("--out", type=Path, default=STORE_PATH)
+    ap.add_argument("--exclude", type=Path, default=None,
+                    help="build: leave out the cases held in this store (e.g. a frozen training store)")
     ap.add_argument("--json", type=Path, default=None, help="reynolds: also write the rows to this JSON file")
     args = ap.parse_args(argv)
     if args.command == "build":
         cases = load_all_cases(args.dirs, store=args.out)
+        if args.exclude is not None:   # e.g. the labels a shipped model was trained on, kept frozen
+            used = {_case_id(c) for c in load_store(args.exclude)}
+            cases = [c for c in cases if _case_id(c) not in used]
         path = save_store(cases, args.out)
         print(json.dumps({"cases": len(cases), "path": str(path), "bytes": path.stat().st_size}))
     elif args.command == "reynolds":
