@@ -65,7 +65,9 @@ def test_prefetch_hands_over_the_field_drawn_the_epoch_before(sock_dir, open_ses
 
 
 def test_prefetch_hides_a_slow_model(sock_dir, open_session):
-    """Model 150 ms per batch, 'RL epoch' 200 ms: after priming, the simulator never waits for the model."""
+    """Model 150 ms per batch, 'RL epoch' 300 ms: after priming, the simulator does not wait for the model (3
+    exchanges take a few ms each on an idle machine; the bound leaves room for a loaded CI host and is still a
+    third of what the sequential transfer waits for the same 3 exchanges)."""
     _, svc = start_replica(open_session, sock_dir, "w1", EmulatedBackend(150.0))
     c = make_client(open_session, sock_dir, "w1")
     ids = list(range(N_ENVS))
@@ -74,9 +76,9 @@ def test_prefetch_hides_a_slow_model(sock_dir, open_session):
     primed = t.wait_s_total
     assert primed >= 0.15
     for _ in range(3):
-        time.sleep(0.2)
+        time.sleep(0.3)
         _check(t.next_episodes(ids), ids)
-    assert t.wait_s_total - primed < 0.06  # 3 exchanges of 4 envs, each a few ms
+    assert t.wait_s_total - primed < 0.15  # 3 exchanges of 4 envs: a few ms each idle, 0.11 s seen in a loaded CI run
     s = SequentialTransfer(c, N_ENVS, draw_for(N_ENVS), TransferConfig(model="emulated", timeout_s=5.0))
     for _ in range(3):
         s.next_episodes(ids)
