@@ -154,8 +154,13 @@ class TrainConfig:
     shield: ShieldConfig = field(default_factory=ShieldConfig)
     sim_overrides: dict[str, Any] = field(default_factory=dict)   # extra SimConfig fields (e.g. max_episode_s)
     torch_threads: int = 1
+    # PPO update on a second thread during the next rollout (trainer/overlap.py: policy lag of one update)
+    overlap_update: bool = False
 
     def __post_init__(self) -> None:
+        if self.overlap_update and self.torch_threads != 1:
+            raise ValueError(f"overlap_update needs torch_threads=1 (got {self.torch_threads}): the rollout and the "
+                             "update each run on one core; pass --threads 1 or --no-overlap-update")
         if self.num_envs % self.ppo.num_mini_batches != 0:
             raise ValueError(
                 f"num_envs={self.num_envs} is not a multiple of ppo.num_mini_batches={self.ppo.num_mini_batches}; "
@@ -231,7 +236,8 @@ class TrainConfig:
 # keys added after configs were first saved: a JSON without them was written before the feature existed
 _ABSENT_MEANS: dict[str, dict[str, Any]] = {
     "ModelConfig": {"box_features": False, "edge_features": False},
-    "TrainConfig": {"imitation": ImitationConfig(iterations=0), "shield": ShieldConfig(enabled=False)},
+    "TrainConfig": {"imitation": ImitationConfig(iterations=0), "shield": ShieldConfig(enabled=False),
+                    "overlap_update": False},
 }
 
 # keys of configs saved before a field moved elsewhere: dropped on load (the value now comes from the env)

@@ -38,6 +38,7 @@ from typing import Optional
 
 import torch
 import torch.nn as nn
+import torch.nn.functional as F
 from rsl_rl.models.rnn_model import RNNModel
 from rsl_rl.modules import RNN, HiddenState
 from tensordict import TensorDict
@@ -123,7 +124,7 @@ class BoxTrunk(nn.Module):
         self.obs_dim = obs_dim
         self.box_start = box_start
         self.box_end = box_start + BOX_DIM
-        self.n_box_vertices = N_BOXES * N_VERTICES
+        self.n_boxes = N_BOXES
         self.conv_channels = conv_channels
         self.conv1 = nn.Conv1d(3, conv_channels, kernel_size=N_VERTICES, stride=N_VERTICES)
         self.conv2 = nn.Conv1d(conv_channels, conv_channels, kernel_size=3, padding=1)
@@ -141,6 +142,21 @@ class BoxTrunk(nn.Module):
         self.hidden = nn.Sequential(*layers)
         self.out_dim = in_dim
 
+    def box_encoding(self, box: torch.Tensor) -> torch.Tensor:
+        """``conv2(conv1(box vertices))`` flattened (``[B, 72]`` -> ``[B, C x 3]``, index ``c * 3 + box``), computed
+        as two matrix products with the convolutions' own weights: conv1 (kernel 8 = stride 8) is one linear map
+        per box, conv2 (kernel 3, padding 1 over the 3 boxes) one linear map of each box's zero-padded window.
+        Same numbers as ``nn.Conv1d`` (tested) at a fraction of its cost on small CPU batches (mkldnn's per-call
+        overhead: 0.17 vs 0.02 ms at batch 64), which matters in the rollout and the PPO update alike."""
+        n_box, c = self.n_boxes, self.conv_channels
+        w1 = self.conv1.weight.permute(0, 2, 1).reshape(c, -1)           # [C, (vertex, xyz)]
+        z = self.act_conv1(F.linear(box.reshape(-1, n_box, w1.shape[1]), w1, self.conv1.bias))   # [B, box, C]
+        zp = F.pad(z, (0, 0, 1, 1))                                      # [B, box + 2, C]: zeros either side
+        win = torch.cat([zp[:, 0:n_box], zp[:, 1:n_box + 1], zp[:, 2:n_box + 2]], dim=-1)   # [B, box, (tap, C)]
+        w2 = self.conv2.weight.permute(0, 2, 1).reshape(c, -1)           # [C, (tap, C)]
+        z = self.act_conv2(F.linear(win, w2, self.conv2.bias))           # [B, box, C]
+        return z.transpose(1, 2).flatten(1)
+
     def forward(self, x: torch.Tensor, raw: torch.Tensor, district_m: Optional[torch.Tensor] = None) -> torch.Tensor:
         """``x`` the normalised observation, ``raw`` the same before normalisation (for the box geometry),
         ``district_m`` ``[..., 1]`` each row's district side in metres (default ``DISTRICT_SIZE_M``)."""
@@ -151,11 +167,9 @@ class BoxTrunk(nn.Module):
         else:
             side = district_m.reshape(-1, 1).to(raw.dtype)
         s, e = self.box_start, self.box_end
-        boxes = flat[:, s:e].reshape(-1, self.n_box_vertices, 3).transpose(1, 2)  # [B, 3 coords, 24 vertices]
-        z = self.act_conv1(self.conv1(boxes))  # [B, C, 3 boxes]
-        z = self.act_conv2(self.conv2(z))  # [B, C, 3 boxes]
+        z = self.box_encoding(flat[:, s:e])   # [B, 3 C], channel-major as Conv1d's flatten
         rest = torch.cat([flat[:, :s], flat[:, e:]], dim=-1)
-        parts = [z.flatten(1), rest]
+        parts = [z, rest]
         if self.box_features:
             parts.append(box_geometry(raw.reshape(-1, self.obs_dim), s))
         if self.edge_features:

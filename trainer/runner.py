@@ -93,6 +93,8 @@ class CurriculumRunner(OnPolicyRunner):
         self._writer_ready = False
         self.dagger: Any = None
         self._handed_over = False
+        self.overlap: Any = None          # trainer.overlap.OverlappedUpdate once an overlapped iteration ran
+        self._lr = float(cfg.ppo.learning_rate)
 
     # ---- checkpoints -----------------------------------------------------------------------------------------
     def checkpoint_infos(self) -> dict[str, Any]:
@@ -102,6 +104,7 @@ class CurriculumRunner(OnPolicyRunner):
 
     def save(self, path: str, infos: dict | None = None) -> None:
         """Atomic save (tmp + os.replace) of the model + ``<path>.json`` (config, curriculum, last metrics)."""
+        self.finish_update()
         infos = self.checkpoint_infos() if infos is None else infos
         path = str(path)
         tmp = path + ".tmp"
@@ -118,6 +121,7 @@ class CurriculumRunner(OnPolicyRunner):
     def load(self, path: str, load_cfg: dict | None = None, strict: bool = True,
              map_location: str | None = None) -> dict:
         """rsl-rl's ``OnPolicyRunner.load`` with ``torch.load(weights_only=True)`` (trainer/checkpoint.py)."""
+        self.finish_update()
         loaded = read_checkpoint(path, map_location)
         if self.alg.load(loaded, load_cfg, strict):
             self.current_learning_iteration = int(loaded["iter"])
@@ -141,21 +145,65 @@ class CurriculumRunner(OnPolicyRunner):
 
             DaggerLearner.hand_over_std(self.alg, cfg.imitation.std_after)
             self._handed_over = True
+        if cfg.overlap_update:
+            return self._iterate_overlapped(obs)
         t0 = time.time()
+        obs = self._rollout(self.alg, obs)
+        collect_s = time.time() - t0
+        t1 = time.time()
+        loss = self.alg.update()
+        return obs, collect_s, time.time() - t1, loss
+
+    def _rollout(self, alg: Any, obs: Any) -> Any:
+        """``num_steps_per_env`` steps acted and recorded by ``alg`` (the learner, or the overlap's behaviour
+        copy), then its returns; outcomes and rsl-rl's episode statistics are counted."""
         with torch.inference_mode():
-            for _ in range(cfg.num_steps_per_env):
-                actions = self.alg.act(obs)
+            for _ in range(self.train_config.num_steps_per_env):
+                actions = alg.act(obs)
                 obs, rewards, dones, extras = self.env.step(actions.to(self.env.device))
                 check_nan(obs, rewards, dones)
                 obs, rewards, dones = obs.to(self.device), rewards.to(self.device), dones.to(self.device)
-                self.alg.process_env_step(obs, rewards, dones, extras)
+                alg.process_env_step(obs, rewards, dones, extras)
                 self.logger.process_env_step(rewards, dones, extras, None)
                 self.outcomes.add(dones, extras)
-            collect_s = time.time() - t0
-            t1 = time.time()
-            self.alg.compute_returns(obs)
-        loss = self.alg.update()
-        return obs, collect_s, time.time() - t1, loss
+            alg.compute_returns(obs)
+        return obs
+
+    def _iterate_overlapped(self, obs: Any) -> tuple[Any, float, float, dict[str, float]]:
+        """trainer/overlap.py: roll out with the behaviour copy while the previous update runs, then start this
+        rollout's update. ``learn_s`` is the wait for the previous update; the loss is that update's."""
+        if self.overlap is None:
+            from trainer.overlap import OverlappedUpdate
+
+            def build() -> Any:
+                rsl = self.train_config.to_rsl()
+                rsl["multi_gpu"] = self.cfg.get("multi_gpu")
+                # its random initial weights are overwritten by sync(); forking keeps the global RNG stream (action
+                # samples, mini-batch order) the same as without the overlap
+                with open(self.run_dir / "train_log.txt", "a", encoding="utf-8") as f, \
+                        contextlib.redirect_stdout(f), torch.random.fork_rng():
+                    return type(self.alg).construct_algorithm(obs, self.env, rsl, self.device)   # prints the nets
+
+            self.overlap = OverlappedUpdate(self.alg, build)
+        ov = self.overlap
+        if not ov.pending:
+            ov.sync()          # first iteration of a train() call, or after a checkpoint: the newest weights
+        t0 = time.time()
+        obs = self._rollout(ov.behaviour, obs)
+        collect_s = time.time() - t0
+        t1 = time.time()
+        ov.finish()
+        ov.start(self._lr)
+        return obs, collect_s, time.time() - t1, ov.pop_loss()
+
+    def _acting_alg(self) -> Any:
+        """The PPO whose policy flies the rollouts: the overlap's behaviour copy while an update runs."""
+        return self.overlap.behaviour if self.overlap is not None and self.overlap.pending else self.alg
+
+    def finish_update(self) -> None:
+        """Wait for an overlapped update in flight (no-op otherwise): the learner's weights are then final."""
+        if self.overlap is not None:
+            self.overlap.finish()
 
     # ---- the loop --------------------------------------------------------------------------------------------
     def train(self, num_iterations: int, stop: StopRequested | None = None, progress: bool = True,
@@ -182,9 +230,11 @@ class CurriculumRunner(OnPolicyRunner):
                 if self.apply_task is not None:
                     self.apply_task(task)
                 lr = self.curriculum.learning_rate()
-                self.alg.learning_rate = lr
-                for group in self.alg.optimizer.param_groups:
-                    group["lr"] = lr
+                self._lr = lr
+                if self.overlap is None or not self.overlap.pending:   # else set when this iteration's update starts
+                    self.alg.learning_rate = lr
+                    for group in self.alg.optimizer.param_groups:
+                        group["lr"] = lr
                 wait0 = self.wind_wait_s()
                 self.outcomes.reset()
                 obs, collect_s, learn_s, loss = self._iterate(obs, it)
@@ -195,7 +245,7 @@ class CurriculumRunner(OnPolicyRunner):
                     print(f"[phase {phase} task {task.wind_mode} lr {lr:.2e} wind_wait_s {wait_s:.3f}]")
                     self.logger.log(it=it, start_it=start_it, total_it=total_it, collect_time=collect_s,
                                     learn_time=learn_s, loss_dict=loss, learning_rate=lr,
-                                    action_std=self.alg.get_policy().output_std, rnd_weight=None)
+                                    action_std=self._acting_alg().get_policy().output_std, rnd_weight=None)
                 o = self.outcomes
                 advanced = self.curriculum.end_iteration(it, o.success, o.episodes)
                 m = {"iteration": it, "phase": phase, "lr": lr, "wind_wait_s": wait_s, "collect_s": collect_s,
@@ -233,6 +283,7 @@ class CurriculumRunner(OnPolicyRunner):
                     break
         finally:
             bar.close()
+            self.finish_update()
             if done:
                 self.save(str(self.run_dir / LATEST))
             if writer is not None:

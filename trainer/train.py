@@ -79,6 +79,9 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
                     help="DAgger warm-start iterations before PPO (new runs; 0 = pure PPO as in the paper)")
     ap.add_argument("--shield", choices=("on", "off"), default=None,
                     help="the safety filter of trainer/shield.py (default: the config's / the checkpoint's)")
+    ap.add_argument("--overlap-update", action=argparse.BooleanOptionalAction, default=None,
+                    help="run each PPO update on a second thread during the next rollout (trainer/overlap.py; "
+                         "one update of policy lag; default: the config's)")
     ap.add_argument("--export", action="store_true", help=f"copy the final checkpoint to {POLICY_PATH}")
     ap.add_argument("--no-progress", action="store_true", help="no tqdm bar (logs only)")
     return ap.parse_args(argv)
@@ -125,6 +128,8 @@ def resolve_config(args: argparse.Namespace) -> tuple[TrainConfig, Path, Path | 
     changes["wind"] = wind
     if args.imitation_iterations is not None:
         changes["imitation"] = dataclasses.replace(cfg.imitation, iterations=args.imitation_iterations)
+    if args.overlap_update is not None:
+        changes["overlap_update"] = bool(args.overlap_update)
     if args.shield is not None:
         changes["shield"] = dataclasses.replace(cfg.shield, enabled=args.shield == "on")
     if args.layout is not None:

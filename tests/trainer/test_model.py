@@ -182,3 +182,19 @@ def test_edge_geometry_hand_computed() -> None:
     f600 = edge_geometry(raw, torch.tensor([[600.0]]))
     d600 = torch.tensor([10.0 * 600 / 914.4, 600 - 10.0 * 600 / 914.4, 300.0, 300.0])
     assert torch.allclose(f600[0], torch.cat([torch.exp(-d600 / 10), torch.exp(-d600 / 40)]), atol=1e-5)
+
+
+def test_box_encoding_equals_the_convolutions() -> None:
+    """The matrix-product form of conv1 -> ELU -> conv2 -> ELU gives nn.Conv1d's numbers, flattened the same way
+    (channel-major), for a batch whose boxes differ (so a wrong tap order or padding would show)."""
+    torch.manual_seed(3)
+    trunk = _actor().trunk
+    box = torch.randn(5, 72)
+    ref_in = box.reshape(5, 24, 3).transpose(1, 2)                          # [B, 3 coords, 24 vertices]
+    ref = trunk.act_conv2(trunk.conv2(trunk.act_conv1(trunk.conv1(ref_in)))).flatten(1)
+    got = trunk.box_encoding(box)
+    assert got.shape == (5, 3 * 32)
+    assert torch.allclose(got, ref, atol=1e-5)
+    box[:, 48:] = 0.0                                                      # a missing third box: zeros in
+    ref = trunk.act_conv2(trunk.conv2(trunk.act_conv1(trunk.conv1(box.reshape(5, 24, 3).transpose(1, 2)))))
+    assert torch.allclose(trunk.box_encoding(box), ref.flatten(1), atol=1e-5)
