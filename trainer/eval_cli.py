@@ -67,6 +67,10 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--feasibility", action=argparse.BooleanOptionalAction, default=True,
                     help="replay every episode with the privileged planner (cached in runs/eval_cache) and report "
                          "success_rate_feasible: the policy's success on the episodes the planner wins")
+    ap.add_argument("--perception", choices=("oracle", "camera"), default=None,
+                    help="the boxes the pilot (and the safety filter) sees: exact (oracle) or lifted from the front "
+                         "depth camera's image (camera, the paper's sensing; ~10x slower); default: what the "
+                         "checkpoint was trained with")
     ap.add_argument("--workers", type=int, default=1,
                     help="simulator worker processes (> 1 only with a local wind: --wind none|uniform or --wind-field)")
     return ap

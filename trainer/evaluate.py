@@ -191,6 +191,14 @@ def run_mode(actor: Pilot, env: DistrictVecEnv | ShieldedEnv, n_episodes: int, p
     return records, trajs
 
 
+def trained_perception(checkpoint: str) -> str:
+    """The perception mode a policy checkpoint was trained with (``sim_overrides.perception.mode``; oracle)."""
+    from trainer.checkpoint import checkpoint_meta
+
+    ov = checkpoint_meta(checkpoint)["train_config"].get("sim_overrides") or {}
+    return str((ov.get("perception") or {}).get("mode", "oracle"))
+
+
 def evaluate(args: argparse.Namespace) -> dict[str, Any]:
     """Fly the episodes of ``args`` (parse_args); ``validate_inputs`` runs first, before anything heavy."""
     validate_inputs(args)
@@ -209,6 +217,8 @@ def evaluate(args: argparse.Namespace) -> dict[str, Any]:
         plan = split_episodes(args.episodes, PHASE4_CYCLE)
     plot_outcomes = parse_outcomes(args.plot_outcomes)
     feasibility = bool(args.feasibility) and args.pilot == "policy"
+    perception = args.perception or (trained_perception(args.checkpoint) if args.pilot == "policy" else "oracle")
+    args.perception = perception          # recorded in eval.json's args
     link = None
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -241,6 +251,8 @@ def evaluate(args: argparse.Namespace) -> dict[str, Any]:
             extra = {"layout_seed0": EVAL_LAYOUT_SEED0 + args.seed * 10**6, "n_layouts": 10**6}
             if args.layout:
                 extra["layout_file"] = args.layout
+            if perception != "oracle":
+                extra["perception"] = {"mode": perception}
             sim_cfg = make_sim_config(n_env, args.seed * 101 + m_idx, task, wind_source="none",
                                       workers=min(args.workers, n_env), **extra)
             if args.max_episode_s is not None:

@@ -82,6 +82,12 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     ap.add_argument("--overlap-update", action=argparse.BooleanOptionalAction, default=None,
                     help="run each PPO update on a second thread during the next rollout (trainer/overlap.py; "
                          "one update of policy lag; default: the config's)")
+    ap.add_argument("--perception", choices=("oracle", "camera"), default=None,
+                    help="the boxes the policy sees: exact (oracle, the default) or from the front depth camera "
+                         "(camera: the paper's sensing, ~10x slower per step)")
+    ap.add_argument("--ppo-epochs", type=int, default=None,
+                    help="PPO epochs over each rollout (default: the config's; benchmarks.train_speed: 2 of 4 "
+                         "is 1.5x the samples/s)")
     ap.add_argument("--export", action="store_true", help=f"copy the final checkpoint to {POLICY_PATH}")
     ap.add_argument("--no-progress", action="store_true", help="no tqdm bar (logs only)")
     return ap.parse_args(argv)
@@ -128,6 +134,14 @@ def resolve_config(args: argparse.Namespace) -> tuple[TrainConfig, Path, Path | 
     changes["wind"] = wind
     if args.imitation_iterations is not None:
         changes["imitation"] = dataclasses.replace(cfg.imitation, iterations=args.imitation_iterations)
+    if args.perception is not None:
+        ov = dict(changes.get("sim_overrides", cfg.sim_overrides))
+        ov["perception"] = {**dict(ov.get("perception") or {}), "mode": args.perception}
+        changes["sim_overrides"] = ov
+    if args.ppo_epochs is not None:
+        if args.ppo_epochs < 1:
+            raise SystemExit(f"error: --ppo-epochs: must be >= 1, got {args.ppo_epochs}")
+        changes["ppo"] = dataclasses.replace(cfg.ppo, num_learning_epochs=args.ppo_epochs)
     if args.overlap_update is not None:
         changes["overlap_update"] = bool(args.overlap_update)
     if args.shield is not None:
@@ -139,7 +153,7 @@ def resolve_config(args: argparse.Namespace) -> tuple[TrainConfig, Path, Path | 
             load_layout_file(args.layout)
         except LayoutError as e:
             raise SystemExit(f"error: --layout: {e}") from None
-        changes["sim_overrides"] = {**cfg.sim_overrides, "layout_file": str(args.layout)}
+        changes["sim_overrides"] = {**changes.get("sim_overrides", cfg.sim_overrides), "layout_file": str(args.layout)}
     if args.phase_iterations is not None:
         try:
             sched = tuple(int(v) for v in args.phase_iterations.split(","))

@@ -106,3 +106,32 @@ def test_overlapped_run_resumes(tmp_path: Path) -> None:
     assert meta["iteration"] == 4 and meta["train_config"]["overlap_update"] is True
     lines = [json.loads(x) for x in (run / "metrics.jsonl").read_text().splitlines()]
     assert [m["iteration"] for m in lines] == [0, 1, 2, 3]
+
+
+def test_cli_flags_reach_the_config(tmp_path: Path) -> None:
+    """--perception, --ppo-epochs and --overlap-update land in the saved TrainConfig (and --layout keeps the
+    perception override); a resumed checkpoint without them keeps its own settings."""
+    from trainer.train import parse_args, resolve_config
+
+    cfg, _, _ = resolve_config(parse_args(["--run-dir", str(tmp_path / "a"), "--perception", "camera",
+                                           "--ppo-epochs", "2", "--overlap-update",
+                                           "--layout", "data/manhattan/manhattan.json"]))
+    assert cfg.sim_overrides["perception"] == {"mode": "camera"}
+    assert cfg.sim_overrides["layout_file"] == "data/manhattan/manhattan.json"
+    assert cfg.ppo.num_learning_epochs == 2 and cfg.overlap_update
+    plain, _, _ = resolve_config(parse_args(["--run-dir", str(tmp_path / "b")]))
+    assert plain.ppo.num_learning_epochs == 4 and not plain.overlap_update and "perception" not in plain.sim_overrides
+    with pytest.raises(SystemExit, match="ppo-epochs"):
+        resolve_config(parse_args(["--run-dir", str(tmp_path / "c"), "--ppo-epochs", "0"]))
+
+
+def test_evaluate_uses_the_checkpoint_perception(tmp_path: Path) -> None:
+    """trainer.evaluate flies a camera-trained checkpoint with the camera unless --perception says otherwise."""
+    from trainer.evaluate import trained_perception
+    from trainer.train import main as train_main
+
+    run = tmp_path / "cam"
+    assert train_main(["--quick", "--num-envs", "2", "--steps-per-env", "4", "--no-progress", "--iterations", "1",
+                       "--perception", "camera", "--run-dir", str(run)]) == 0
+    assert trained_perception(str(run / LATEST)) == "camera"
+    assert trained_perception("checkpoints/policy.pt") == "oracle"
