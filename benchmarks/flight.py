@@ -62,13 +62,13 @@ def _layout_files(cases: list[FlightCase], folder: Path) -> list[str]:
 def fly_cases(pilot: str, cases: list[FlightCase], fields: list[WindField], episodes_per_case: int, seed: int,
               checkpoint: str = "checkpoints/policy.pt", max_episode_s: float | None = None,
               plot_envs: set[int] | None = None, desc: str = "fly") -> FlightResult:
-    """Fly ``pilot`` ("policy": the checkpoint's actor with its safety filter setting; "expert": the privileged
-    planner, no filter) ``episodes_per_case`` times through each case, in its field (``fields[k]`` for
+    """Fly ``pilot`` ("policy": the checkpoint's actor with its safety filter setting and the perception it was
+    trained with; "expert": the privileged planner, no filter) ``episodes_per_case`` times through each case, in its field (``fields[k]`` for
     ``cases[k]``, m/s). Deterministic actions; no retries (a timeout is a failure)."""
     from sim_server.wind import PerEnvFieldWind
     from trainer.curriculum import PhaseTask
     from trainer.envs import make_env, make_sim_config, sim_task
-    from trainer.evaluate import ExpertPilot, load_actor, run_mode, shield_config
+    from trainer.evaluate import ExpertPilot, load_actor, run_mode, shield_config, trained_perception
     from trainer.shield import ShieldedEnv
 
     if pilot not in ("policy", "expert"):
@@ -84,7 +84,10 @@ def fly_cases(pilot: str, cases: list[FlightCase], fields: list[WindField], epis
         env_files = tuple(f for f in files for _ in range(e))
         env_fields = [f for f in fields for _ in range(e)]
         task = PhaseTask("random", False, False, (1.3, 20.0))   # any windy mode: each env flies its own field
-        sim_cfg = make_sim_config(n, seed, task, wind_source="none", env_layout_files=env_files)
+        # a policy sees what it was trained with (oracle boxes, or the front camera's); the planner needs none
+        mode = trained_perception(checkpoint) if pilot == "policy" else "oracle"
+        extra = {"perception": {"mode": mode}} if mode != "oracle" else {}
+        sim_cfg = make_sim_config(n, seed, task, wind_source="none", env_layout_files=env_files, **extra)
         if max_episode_s is not None:
             sim_cfg = dataclasses.replace(sim_cfg, task=sim_task(task, max_episode_s))
         env = make_env(sim_cfg, wind=PerEnvFieldWind(env_fields))
