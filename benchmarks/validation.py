@@ -27,8 +27,9 @@ from typing import Any
 import numpy as np
 
 from benchmarks.flight import FlightCase, cfd_field, fly_cases, json_safe, paired_gap, rates
-from protocol.layout import Layout, WindCondition, load_layout_file, random_layout
+from protocol.layout import Layout, WindCondition, load_layout_file
 from protocol.schemas import WindField
+from wind_server.data.pool import sim_layout
 
 ROOT = Path(__file__).resolve().parents[1]
 MANHATTAN_DIR = ROOT / "data" / "manhattan"
@@ -48,17 +49,6 @@ class ValidationConfig:
     n_boot: int = 2000
     surrogate_precision: str = "fp32"  # the same figures on every CPU
     max_episode_s: float | None = None  # None: the training time limit (180 s)
-
-
-def sim_layout(case_layout: Layout, seed: int) -> Layout:
-    """The case's layout with the heights of ``random_layout(seed)`` when that is the layout it was made from
-    (the CFD cases store 2D rectangles rounded to 1e-3 ft); otherwise the stored rectangles as they are."""
-    if seed >= 0:
-        lay = random_layout(seed)
-        if lay.n_buildings == case_layout.n_buildings and np.allclose(lay.buildings_m, case_layout.buildings_m,
-                                                                      atol=1e-2):
-            return lay
-    return case_layout
 
 
 def test_cases(cfg: ValidationConfig) -> list[tuple[Any, Layout]]:

@@ -14,7 +14,7 @@ from typing import Any
 
 WIND_MODES = ("none", "random", "headwind")
 PERCEPTION_MODES = ("oracle", "camera")
-WIND_SOURCES = ("none", "uniform", "field")
+WIND_SOURCES = ("none", "uniform", "field", "cfd_pool")
 
 
 @dataclass(frozen=True)
@@ -128,7 +128,11 @@ class SimConfig:
     per parked district); layouts are cached (``layout_cache`` entries).
     Heights missing in a layout file default to ``default_height_m`` (taller than the ceiling, so that visibility
     stays 2D). ``wind_source`` builds the default wind source when ``DistrictVecEnv(cfg, wind=None)``:
-    "none" | "uniform" | "field" (``wind_field_file``, an npz with Ux, Uy, dx_m for the ``layout_file``).
+    "none" | "uniform" | "field" (``wind_field_file``, an npz with Ux, Uy, dx_m for the ``layout_file``) |
+    "cfd_pool" (the OpenFOAM fields of ``cfd_pool_file``, ``sim_server.cfd_pool``).
+    ``cfd_pool_file``: layouts are drawn from that pool of CFD cases (each at ``cfd_pool_symmetries`` of its D4
+    symmetries) and each episode's wind direction is its case's; with ``wind_source="cfd_pool"`` it also flies
+    their OpenFOAM fields (any other source, e.g. the wind service, computes its own field for those layouts).
     """
 
     num_envs: int = 64
@@ -143,6 +147,8 @@ class SimConfig:
     default_height_m: float = 100.0
     wind_source: str = "uniform"
     wind_field_file: str | None = None
+    cfd_pool_file: str | None = None
+    cfd_pool_symmetries: int = 8
     wind_grid_n: int = 128
     spawn_margin_m: float = 15.0        # spawn/target this far inside the district edge
     spawn_clearance_m: float = 8.0      # and at least this far from any building
@@ -167,6 +173,12 @@ class SimConfig:
             raise ValueError(f"SimConfig.wind_source: {self.wind_source!r} is not one of {WIND_SOURCES}")
         if self.perception.mode not in PERCEPTION_MODES:
             raise ValueError(f"PerceptionConfig.mode: {self.perception.mode!r} is not one of {PERCEPTION_MODES}")
+        if self.wind_source == "cfd_pool" and not self.cfd_pool_file:
+            raise ValueError("SimConfig: wind_source='cfd_pool' needs cfd_pool_file (python -m wind_server.data.pool)")
+        if self.cfd_pool_file and (self.layout_file or self.env_layout_files):
+            raise ValueError("SimConfig: cfd_pool_file draws the layouts; drop layout_file / env_layout_files")
+        if not 1 <= self.cfd_pool_symmetries <= 8:
+            raise ValueError(f"SimConfig.cfd_pool_symmetries: must be in 1..8, got {self.cfd_pool_symmetries}")
         if self.wind_source == "field" and not self.wind_field_file:
             raise ValueError("SimConfig: wind_source='field' needs wind_field_file (an npz with Ux, Uy, dx_m)")
 

@@ -14,6 +14,7 @@ import numpy as np
 
 from protocol.layout import DISTRICT_SIZE_M, Layout, WindCondition
 from protocol.schemas import WindField
+from sim_server.cfd_pool import CfdPool, CfdPoolWind, headwind_pair
 from sim_server.config import SimConfig, TaskConfig
 from sim_server.district import LayoutProvider, heights_of, sample_start_target
 from sim_server.dynamics import ForceModel, clip_actions
@@ -30,8 +31,9 @@ class DistrictCore:
         n = self.n = int(num_envs or cfg.num_envs)
         self.rng = np.random.default_rng(cfg.seed)
         self.fm = ForceModel(cfg.drone)
+        self.pool: CfdPool | None = CfdPool(cfg.cfd_pool_file, cfg.cfd_pool_symmetries) if cfg.cfd_pool_file else None
         self.provider = LayoutProvider(cfg.layout_file, cfg.layout_seed0, cfg.n_layouts, cfg.layout_cache,
-                                       cfg.env_layout_files)
+                                       cfg.env_layout_files, pool=self.pool)
         self.camera_mode = cfg.perception.mode == "camera"
         self.world = PyBulletWorld(n, cfg.drone, cfg.dt_physics_s)
         self.offsets = self.world.offsets_m
@@ -42,6 +44,9 @@ class DistrictCore:
             from sim_server.camera import CameraPerception
 
             self.camera = CameraPerception(cfg.perception, n)
+        if wind is None and cfg.wind_source == "cfd_pool":
+            assert self.pool is not None      # SimConfig refuses cfd_pool without cfd_pool_file
+            wind = CfdPoolWind(self.pool)
         self.source = wind if wind is not None else make_wind_source(cfg.wind_source, cfg.wind_grid_n,
                                                                      cfg.wind_field_file)
         self.source.bind(n, self._draw)
@@ -87,10 +92,19 @@ class DistrictCore:
         task = self._task_for_new()
         layout = self.provider.draw(self.rng, env_id)
         c = self.cfg
-        start, target = sample_start_target(self.rng, layout, c.spawn_margin_m, c.spawn_clearance_m,
-                                            c.spawn_alt_range_m, min_clearance_m=c.spawn_min_clearance_m)
+        def sample() -> tuple[np.ndarray, np.ndarray]:
+            return sample_start_target(self.rng, layout, c.spawn_margin_m, c.spawn_clearance_m,
+                                       c.spawn_alt_range_m, min_clearance_m=c.spawn_min_clearance_m)
+
+        start, target = sample()
+        pool_angle = self.pool.angle_of(layout) if self.pool is not None else None
         if task.wind_mode == "none":
             wind = WindCondition(0.0, 0.0)
+        elif pool_angle is not None:     # a CFD case blows from its own direction: face it in a headwind task
+            speed = float(self.rng.uniform(*task.speed_range_ms))
+            if task.wind_mode == "headwind":
+                start, target = headwind_pair(sample, pool_angle, task.headwind_jitter_deg)
+            wind = WindCondition(pool_angle % 360.0, speed)
         else:
             speed = float(self.rng.uniform(*task.speed_range_ms))
             if task.wind_mode == "random":

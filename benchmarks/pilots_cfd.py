@@ -1,0 +1,193 @@
+"""Pilots side by side in OpenFOAM wind: several policy checkpoints and the privileged planner fly the same test
+cases (layouts never trained on, each in its own OpenFOAM time-mean at its own direction), episode for episode.
+
+    python -m benchmarks.pilots_cfd --pilot shipped=checkpoints/policy.pt --pilot cfd=runs/cfd_finetune/cfd/latest.pt
+           [--episodes 10] [--speeds 3,10.5,18] [--manhattan-episodes 25] [--out results/pilots_cfd.json]
+
+The cases and seeds are ``benchmarks.validation``'s (so ``policy_success_cfd`` there is the first pilot's
+``success_cfd`` here when it is the shipped policy). Per pilot: success / collisions / time-outs in OpenFOAM wind,
+``success_feasible_cfd`` (success on the episodes the planner wins in the same field), by inlet speed, the four
+Manhattan cases, and its paired difference to the FIRST pilot (the baseline) with a 95 % bootstrap interval over
+layouts. Writes the JSON and a PNG beside it (success by inlet speed).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from benchmarks.flight import FlightCase, cfd_field, fly_cases, json_safe, paired_gap, rates
+from benchmarks.validation import ROOT, ValidationConfig, manhattan_cases, test_cases
+
+
+@dataclass(frozen=True)
+class PilotsConfig:
+    pilots: tuple[tuple[str, str], ...] = (("shipped", "checkpoints/policy.pt"),)   # (name, checkpoint); first = baseline
+    speeds_ms: tuple[float, ...] = (3.0, 10.5, 18.0)
+    episodes: int = 10
+    manhattan_episodes: int = 25
+    seed: int = 11                    # benchmarks.validation's
+    n_boot: int = 2000
+    quick: bool = False
+
+
+def feasible_records(records: list[dict[str, Any]], planner: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """The pilot's records of the episodes the planner wins (paired by env index: same cases, same seed)."""
+    wins = {r["env"] for r in planner if r["outcome"] == "success"}
+    return [r for r in records if r["env"] in wins]
+
+
+def pilot_summary(recs: list[dict[str, Any]], planner: list[dict[str, Any]], speeds: tuple[float, ...]
+                  ) -> dict[str, Any]:
+    r, f = rates(recs), rates(feasible_records(recs, planner))
+    out: dict[str, Any] = {"success_cfd": r["success_rate"], "collision_cfd": r["collision_rate"],
+                           "timeout_cfd": r["timeout_rate"], "success_feasible_cfd": f["success_rate"],
+                           "episodes": len(recs), "by_speed": {}}
+    for s in speeds:
+        sub = [x for x in recs if x["case_speed_ms"] == s]
+        sub_p = [x for x in planner if x["case_speed_ms"] == s]
+        out["by_speed"][f"{s:g}"] = {"success_cfd": rates(sub)["success_rate"],
+                                     "success_feasible_cfd": rates(feasible_records(sub, sub_p))["success_rate"],
+                                     "episodes": len(sub)}
+    return out
+
+
+def run(cfg: PilotsConfig, out_path: Path) -> dict[str, Any]:
+    import torch
+
+    torch.set_num_threads(1)
+    t0 = time.monotonic()
+    vcfg = ValidationConfig(speeds_ms=cfg.speeds_ms, episodes=cfg.episodes, seed=cfg.seed, quick=cfg.quick)
+    items = [(FlightCase(f"{c.name}@{s:g}", c.name, lay, c.wind.angle_deg, s), c)
+             for c, lay in test_cases(vcfg) for s in cfg.speeds_ms]
+    man = [(FlightCase(f"manhattan_{c.name}", "manhattan", lay, c.wind.angle_deg, c.wind.speed_ms), c)
+           for c, lay in manhattan_cases(vcfg)]
+    fields = [cfd_field(fc, c) for fc, c in items]
+    man_fields = [cfd_field(fc, c) for fc, c in man]
+    cases, man_cases = [fc for fc, _ in items], [fc for fc, _ in man]
+    first_ckpt = cfg.pilots[0][1]
+    planner = fly_cases("expert", cases, fields, cfg.episodes, cfg.seed, first_ckpt, desc="planner in cfd")
+    planner_man = fly_cases("expert", man_cases, man_fields, cfg.manhattan_episodes, cfg.seed, first_ckpt,
+                            desc="planner manhattan")
+    out: dict[str, Any] = {"planner": pilot_summary(planner.records, planner.records, cfg.speeds_ms), "pilots": {}}
+    out["planner"]["manhattan"] = {fc.name.removeprefix("manhattan_"): rates(
+        [r for r in planner_man.records if r["case"] == fc.name])["success_rate"] for fc in man_cases}
+    base: list[dict[str, Any]] | None = None
+    for name, ckpt in cfg.pilots:
+        res = fly_cases("policy", cases, fields, cfg.episodes, cfg.seed, ckpt, desc=f"{name} in cfd")
+        if not (np.array_equal(res.starts_m, planner.starts_m) and np.array_equal(res.targets_m, planner.targets_m)):
+            raise RuntimeError(f"pilots_cfd: {name}'s start/target pairs differ from the planner's; not paired")
+        man_res = fly_cases("policy", man_cases, man_fields, cfg.manhattan_episodes, cfg.seed, ckpt,
+                            desc=f"{name} manhattan")
+        s = pilot_summary(res.records, planner.records, cfg.speeds_ms)
+        s["checkpoint"] = ckpt
+        s["manhattan"] = {fc.name.removeprefix("manhattan_"): rates(
+            [r for r in man_res.records if r["case"] == fc.name])["success_rate"] for fc in man_cases}
+        if base is None:
+            base = res.records
+        else:
+            pt, lo, hi = paired_gap(res.records, base, "success", cfg.n_boot, cfg.seed)
+            s["success_gap_vs_baseline"], s["success_gap_vs_baseline_ci95"] = pt, [lo, hi]
+            fpt, flo, fhi = paired_gap(feasible_records(res.records, planner.records),
+                                       feasible_records(base, planner.records), "success", cfg.n_boot, cfg.seed)
+            s["feasible_gap_vs_baseline"], s["feasible_gap_vs_baseline_ci95"] = fpt, [flo, fhi]
+        out["pilots"][name] = s
+    out.update({"baseline": cfg.pilots[0][0], "test_layouts": len({fc.group for fc in cases}),
+                "episodes_per_pilot": len(cases) * cfg.episodes, "config": asdict(cfg),
+                "wall_s": time.monotonic() - t0,
+                "command": "python -m benchmarks.pilots_cfd " + " ".join(f"--pilot {n}={c}" for n, c in cfg.pilots)})
+    out_path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = out_path.with_suffix(".json.tmp")
+    tmp.write_text(json.dumps(json_safe(out), indent=1))
+    tmp.replace(out_path)
+    _plot(out, out_path.with_suffix(".png"))
+    return out
+
+
+def table(out: dict[str, Any]) -> str:
+    speeds = list(out["planner"]["by_speed"])
+    head = f"{'pilot':<14}{'success':>9}{'feasible':>10}{'coll.':>7}" + "".join(f"{'@' + s:>8}" for s in speeds)
+    head += f"{'  vs ' + out['baseline'] + ' [95% CI]':>28}"
+    lines = [head]
+    for name, s in [("planner", out["planner"])] + list(out["pilots"].items()):
+        row = (f"{name:<14}{s['success_cfd']:>9.3f}{s['success_feasible_cfd']:>10.3f}{s['collision_cfd']:>7.3f}"
+               + "".join(f"{s['by_speed'][k]['success_cfd']:>8.3f}" for k in speeds))
+        if "success_gap_vs_baseline" in s:
+            lo, hi = s["success_gap_vs_baseline_ci95"]
+            row += f"{s['success_gap_vs_baseline']:>+12.3f} [{lo:+.3f}, {hi:+.3f}]"
+        lines.append(row)
+    return "\n".join(lines)
+
+
+def _plot(out: dict[str, Any], path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    speeds = list(out["planner"]["by_speed"])
+    names = ["planner"] + list(out["pilots"])
+    rows = [out["planner"]] + list(out["pilots"].values())
+    fig, ax = plt.subplots(figsize=(7.5, 3.8))
+    w = 0.8 / len(names)
+    x = np.arange(len(speeds) + 1)
+    for k, (name, s) in enumerate(zip(names, rows)):
+        vals = [s["by_speed"][sp]["success_cfd"] for sp in speeds] + [s["success_cfd"]]
+        ax.bar(x + (k - (len(names) - 1) / 2) * w, vals, w, label=name, color="0.6" if k == 0 else None)
+    ax.set_xticks(x, [f"inlet {sp} m/s" for sp in speeds] + ["all"])
+    ax.set_ylim(0, 1.05)
+    ax.set_ylabel("success in OpenFOAM wind")
+    ax.set_title(f"{out['test_layouts']} unseen test layouts, {out['episodes_per_pilot']} paired episodes per pilot")
+    ax.legend(fontsize=8, loc="lower left")
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m benchmarks.pilots_cfd", description=__doc__.split("\n")[0])
+    ap.add_argument("--pilot", action="append", default=None, metavar="NAME=CHECKPOINT",
+                    help="a policy to fly (repeat; the first is the baseline); default shipped=checkpoints/policy.pt")
+    ap.add_argument("--episodes", type=int, default=None, help="per (test layout, speed) (default 10; quick 2)")
+    ap.add_argument("--manhattan-episodes", type=int, default=None, help="per Manhattan case (default 25; quick 2)")
+    ap.add_argument("--speeds", default=None, help="comma list, m/s (default 3,10.5,18; quick 10.5)")
+    ap.add_argument("--quick", action="store_true", help="one test layout, one Manhattan case (CI)")
+    ap.add_argument("--out", default=str(ROOT / "results" / "pilots_cfd.json"))
+    a = ap.parse_args(argv)
+    pilots = []
+    for spec in a.pilot or ["shipped=checkpoints/policy.pt"]:
+        name, sep, ckpt = spec.partition("=")
+        if not sep or not name or not ckpt:
+            print(f"error: --pilot {spec!r}: expected NAME=CHECKPOINT", file=sys.stderr)
+            return 2
+        if not Path(ckpt).is_file():
+            print(f"error: --pilot {name}: no checkpoint at {ckpt}", file=sys.stderr)
+            return 2
+        pilots.append((name, ckpt))
+    if len({n for n, _ in pilots}) != len(pilots):
+        print("error: --pilot names must differ", file=sys.stderr)
+        return 2
+    speeds = tuple(float(v) for v in a.speeds.split(",")) if a.speeds else ((10.5,) if a.quick else
+                                                                            PilotsConfig.speeds_ms)
+    cfg = PilotsConfig(pilots=tuple(pilots), speeds_ms=speeds,
+                       episodes=a.episodes or (2 if a.quick else PilotsConfig.episodes),
+                       manhattan_episodes=a.manhattan_episodes or (2 if a.quick else PilotsConfig.manhattan_episodes),
+                       quick=a.quick)
+    try:
+        out = run(cfg, Path(a.out))
+    except (FileNotFoundError, RuntimeError, ValueError) as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    print(table(out))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,53 @@
+"""benchmarks.pilots_cfd: the feasible share by hand, the CLI's refusals, and the quick run end to end."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from benchmarks.pilots_cfd import feasible_records, main, pilot_summary
+
+REPO = Path(__file__).resolve().parents[2]
+
+
+def _recs(outcomes: str, speed: float = 10.5) -> list[dict]:
+    names = {"s": "success", "t": "timeout", "c": "collision"}
+    return [{"env": k, "outcome": names[o], "case_speed_ms": speed} for k, o in enumerate(outcomes)]
+
+
+def test_the_feasible_share_counts_only_the_planners_wins() -> None:
+    """Planner wins envs 0, 1, 3; the pilot wins 0 and 2 and collides at 3: success 2/5, feasible 1/3."""
+    planner, pilot = _recs("sstst"), _recs("stsct")
+    assert [r["env"] for r in feasible_records(pilot, planner)] == [0, 1, 3]
+    s = pilot_summary(pilot, planner, (10.5,))
+    assert s["success_cfd"] == pytest.approx(2 / 5)
+    assert s["success_feasible_cfd"] == pytest.approx(1 / 3)
+    assert s["collision_cfd"] == pytest.approx(1 / 5)
+    assert s["by_speed"]["10.5"]["success_feasible_cfd"] == pytest.approx(1 / 3)
+
+
+@pytest.mark.parametrize("argv, msg", [
+    (["--pilot", "nocheckpoint"], "NAME=CHECKPOINT"),
+    (["--pilot", "a=/nonexistent.pt"], "no checkpoint"),
+    (["--pilot", "a=checkpoints/policy.pt", "--pilot", "a=checkpoints/policy.pt"], "must differ"),
+])
+def test_bad_pilots_are_refused(argv: list[str], msg: str, capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(argv) == 2
+    assert msg in capsys.readouterr().err
+
+
+def test_quick_run_pairs_two_pilots_with_the_planner(tmp_path: Path) -> None:
+    out = tmp_path / "p.json"
+    res = subprocess.run([sys.executable, "-m", "benchmarks.pilots_cfd", "--quick", "--pilot",
+                          "a=checkpoints/policy.pt", "--pilot", "b=checkpoints/policy.pt", "--out", str(out)],
+                         cwd=REPO, capture_output=True, text=True, timeout=300)
+    assert res.returncode == 0, res.stderr[-2000:]
+    d = json.loads(out.read_text())
+    assert set(d["pilots"]) == {"a", "b"} and d["baseline"] == "a"
+    assert d["pilots"]["b"]["success_gap_vs_baseline"] == 0.0          # the same policy, the same episodes
+    assert d["pilots"]["a"]["success_cfd"] == d["pilots"]["b"]["success_cfd"]
+    assert 0.0 <= d["planner"]["success_cfd"] <= 1.0 and out.with_suffix(".png").is_file()

@@ -1,0 +1,50 @@
+"""``python -m trainer.train --cfd-pool FILE``: the wind phases fly the pool's OpenFOAM fields, no wind server."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from trainer.train_cli import parse_args, resolve_config
+
+
+@pytest.fixture(scope="module")
+def pool_file(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    from wind_server.data.pool import split_cases, write_pool
+
+    return write_pool(split_cases("train")[:3], tmp_path_factory.mktemp("pool") / "pool.npz")
+
+
+def test_the_flag_reaches_the_config_and_off_drops_it(tmp_path: Path, pool_file: Path) -> None:
+    cfg, _, _ = resolve_config(parse_args(["--run-dir", str(tmp_path / "a"), "--cfd-pool", str(pool_file)]))
+    assert cfg.sim_overrides["cfd_pool_file"] == str(pool_file)
+    off, _, _ = resolve_config(parse_args(["--run-dir", str(tmp_path / "b"), "--cfd-pool", "off"]))
+    assert "cfd_pool_file" not in off.sim_overrides
+
+
+def test_a_missing_pool_or_a_layout_beside_it_is_refused(tmp_path: Path, pool_file: Path) -> None:
+    with pytest.raises(SystemExit, match="wind_server.data.pool"):
+        resolve_config(parse_args(["--run-dir", str(tmp_path / "a"), "--cfd-pool", str(tmp_path / "none.npz")]))
+    with pytest.raises(SystemExit, match="drop --layout"):
+        resolve_config(parse_args(["--run-dir", str(tmp_path / "b"), "--cfd-pool", str(pool_file),
+                                   "--layout", "data/manhattan/manhattan.json"]))
+
+
+def test_a_wind_phase_trains_in_the_pool_without_a_wind_server(tmp_path: Path, pool_file: Path) -> None:
+    """Phase 2 from the start, 2 iterations: the run never opens a wind link (none listens on the endpoint it
+    would use, and --no-start-server would make that an error), and its checkpoint keeps the pool."""
+    from trainer.checkpoint import checkpoint_meta
+    from trainer.train import main as train_main
+
+    run = tmp_path / "run"
+    assert train_main(["--quick", "--num-envs", "2", "--steps-per-env", "8", "--no-progress", "--iterations", "2",
+                       "--start-phase", "2", "--imitation-iterations", "0", "--no-start-server",
+                       "--wind-endpoint", "tcp/127.0.0.1:1", "--cfd-pool", str(pool_file),
+                       "--run-dir", str(run)]) == 0
+    meta = checkpoint_meta(run / "latest.pt")
+    assert meta["train_config"]["sim_overrides"]["cfd_pool_file"] == str(pool_file)
+    assert int(meta["curriculum"]["phase"]) == 2
+    cfg = json.loads((run / "train_config.json").read_text())
+    assert cfg["sim_overrides"]["cfd_pool_file"] == str(pool_file)
