@@ -133,6 +133,8 @@ class SimConfig:
     ``cfd_pool_file``: layouts are drawn from that pool of CFD cases (each at ``cfd_pool_symmetries`` of its D4
     symmetries) and each episode's wind direction is its case's; with ``wind_source="cfd_pool"`` it also flies
     their OpenFOAM fields (any other source, e.g. the wind service, computes its own field for those layouts).
+    ``cfd_pool_env_fraction`` < 1 keeps the pool to the first ``round(f * num_envs)`` envs (at least one): the
+    others draw random layouts and fly the wind source passed to the env (e.g. the wind service), side by side.
     """
 
     num_envs: int = 64
@@ -149,6 +151,7 @@ class SimConfig:
     wind_field_file: str | None = None
     cfd_pool_file: str | None = None
     cfd_pool_symmetries: int = 8
+    cfd_pool_env_fraction: float = 1.0  # share of the envs on the pool (the rest: random layouts, other wind)
     wind_grid_n: int = 128
     spawn_margin_m: float = 15.0        # spawn/target this far inside the district edge
     spawn_clearance_m: float = 8.0      # and at least this far from any building
@@ -179,8 +182,20 @@ class SimConfig:
             raise ValueError("SimConfig: cfd_pool_file draws the layouts; drop layout_file / env_layout_files")
         if not 1 <= self.cfd_pool_symmetries <= 8:
             raise ValueError(f"SimConfig.cfd_pool_symmetries: must be in 1..8, got {self.cfd_pool_symmetries}")
+        if not 0.0 < self.cfd_pool_env_fraction <= 1.0:
+            raise ValueError("SimConfig.cfd_pool_env_fraction: must be in (0, 1], got "
+                             f"{self.cfd_pool_env_fraction}")
+        if self.cfd_pool_env_fraction < 1.0 and not self.cfd_pool_file:
+            raise ValueError("SimConfig: cfd_pool_env_fraction < 1 needs cfd_pool_file (python -m wind_server.data.pool)")
         if self.wind_source == "field" and not self.wind_field_file:
             raise ValueError("SimConfig: wind_source='field' needs wind_field_file (an npz with Ux, Uy, dx_m)")
+
+    def pool_envs(self, num_envs: int | None = None) -> int:
+        """How many envs (the first ones) draw their layouts from the CFD pool; 0 without a pool."""
+        n = int(num_envs if num_envs is not None else self.num_envs)
+        if not self.cfd_pool_file:
+            return 0
+        return n if self.cfd_pool_env_fraction >= 1.0 else min(n, max(1, round(self.cfd_pool_env_fraction * n)))
 
     @property
     def substeps(self) -> int:

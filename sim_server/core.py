@@ -21,7 +21,7 @@ from sim_server.dynamics import ForceModel, clip_actions
 from sim_server.observation import build_observation
 from sim_server.perception import OraclePerception, boxes_of
 from sim_server.reward import TERMS, reward_terms
-from sim_server.wind import WindGrid, WindSource, make_wind_source, sample_field
+from sim_server.wind import SplitWind, WindGrid, WindSource, make_wind_source, sample_field
 from sim_server.world import PyBulletWorld
 
 
@@ -32,8 +32,9 @@ class DistrictCore:
         self.rng = np.random.default_rng(cfg.seed)
         self.fm = ForceModel(cfg.drone)
         self.pool: CfdPool | None = CfdPool(cfg.cfd_pool_file, cfg.cfd_pool_symmetries) if cfg.cfd_pool_file else None
+        k_pool = cfg.pool_envs(n)
         self.provider = LayoutProvider(cfg.layout_file, cfg.layout_seed0, cfg.n_layouts, cfg.layout_cache,
-                                       cfg.env_layout_files, pool=self.pool)
+                                       cfg.env_layout_files, pool=self.pool, pool_envs=k_pool if k_pool < n else None)
         self.camera_mode = cfg.perception.mode == "camera"
         self.world = PyBulletWorld(n, cfg.drone, cfg.dt_physics_s)
         self.offsets = self.world.offsets_m
@@ -44,9 +45,15 @@ class DistrictCore:
             from sim_server.camera import CameraPerception
 
             self.camera = CameraPerception(cfg.perception, n)
-        if wind is None and cfg.wind_source == "cfd_pool":
+        if cfg.wind_source == "cfd_pool":
             assert self.pool is not None      # SimConfig refuses cfd_pool without cfd_pool_file
-            wind = CfdPoolWind(self.pool)
+            if k_pool < n:                    # the pool's envs in OpenFOAM wind, the rest in the given source
+                if wind is None:
+                    raise ValueError(f"DistrictCore: cfd_pool_env_fraction {cfg.cfd_pool_env_fraction} puts "
+                                     f"{n - k_pool} of {n} envs off the pool; pass their wind source (wind=...)")
+                wind = SplitWind(CfdPoolWind(self.pool), wind, k_pool)
+            elif wind is None:
+                wind = CfdPoolWind(self.pool)
         self.source = wind if wind is not None else make_wind_source(cfg.wind_source, cfg.wind_grid_n,
                                                                      cfg.wind_field_file)
         self.source.bind(n, self._draw)

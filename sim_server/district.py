@@ -50,9 +50,11 @@ class LayoutProvider:
     file per env (``env_layout_files``: env i flies file ``i % len``; a benchmark flying many cases in one batch)."""
 
     def __init__(self, layout_file: str | None, seed0: int, n_layouts: int, cache: int,
-                 env_layout_files: tuple[str, ...] = (), pool: Any = None) -> None:
-        """``pool``: a ``sim_server.cfd_pool.CfdPool`` to draw every layout from (its cases' own layouts)."""
+                 env_layout_files: tuple[str, ...] = (), pool: Any = None, pool_envs: int | None = None) -> None:
+        """``pool``: a ``sim_server.cfd_pool.CfdPool`` to draw the layouts from (its cases' own layouts); with
+        ``pool_envs`` only envs ``0 .. pool_envs - 1`` do, the others draw random layouts."""
         self.pool = pool
+        self.pool_envs = pool_envs
         self.fixed: Layout | None = None
         self.fixed_wind = None
         if layout_file:
@@ -66,7 +68,7 @@ class LayoutProvider:
         self._cache: OrderedDict[int, Layout] = OrderedDict()
 
     def draw(self, rng: np.random.Generator, env_id: int = 0) -> Layout:
-        if self.pool is not None:
+        if self.pool is not None and (self.pool_envs is None or int(env_id) < self.pool_envs):
             return self.pool.draw(rng)
         if self.per_env:
             return self.per_env[int(env_id) % len(self.per_env)]
@@ -77,7 +79,7 @@ class LayoutProvider:
     def warm(self, count: int | None = None) -> int:
         """Generate (cache) the first ``count`` layouts of the pool now (default: all, up to the cache size);
         each random layout takes ~3 ms. Returns how many are cached."""
-        if self.fixed is not None or self.per_env or self.pool is not None:
+        if self.fixed is not None or self.per_env or (self.pool is not None and self.pool_envs is None):
             return 1
         n = min(self.n_layouts, self.cache_size, count if count is not None else self.n_layouts)
         for k in range(n):

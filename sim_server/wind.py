@@ -12,6 +12,8 @@ every episode boundary calls ``next_episodes(env_ids)`` which returns, per env i
   "none") still gives still air.
 * :class:`ProtocolWind`: the wind server over the protocol (surrogate, analytic, ...), wrapping
   ``protocol.transfer.SequentialTransfer`` / ``PrefetchTransfer``; the transfer calls the env's ``draw``.
+* :class:`SplitWind`: envs ``0 .. k-1`` on one source, the rest on another (e.g. OpenFOAM fields beside the
+  wind service); each source sees its own envs as ``0 .. n-1``.
 
 The wind field is 2D: the same horizontal vector at every altitude (flat vertical profile).
 """
@@ -191,6 +193,55 @@ class ProtocolWind(WindSource):
 
     def describe(self) -> dict[str, Any]:
         return {"source": self.name, "prefetch": self.prefetch}
+
+
+class SplitWind(WindSource):
+    """Envs ``0 .. n_first - 1`` fly ``first``, envs ``n_first .. num_envs - 1`` fly ``rest``.
+
+    Each part is bound to its own envs renumbered from 0 (``rest`` sees env ``n_first + k`` as ``k``), so any
+    source, the prefetching transfer included, serves its share unchanged. Episodes come back in the order of
+    ``env_ids``; ``wait_s_total`` is the sum of both parts' waits.
+    """
+
+    name = "split"
+
+    def __init__(self, first: WindSource, rest: WindSource, n_first: int) -> None:
+        super().__init__()
+        if n_first < 1:
+            raise ValueError(f"SplitWind: n_first must be >= 1, got {n_first}")
+        self.first, self.rest, self.n_first = first, rest, int(n_first)
+
+    def bind(self, num_envs: int, draw: DrawFn) -> None:
+        if not self.n_first < num_envs:
+            raise ValueError(f"SplitWind: n_first ({self.n_first}) must be below num_envs ({num_envs}); with "
+                             "every env on one source use that source alone")
+        super().bind(num_envs, draw)
+        k0 = self.n_first
+        self.first.bind(k0, draw)
+        self.rest.bind(num_envs - k0, lambda k: draw(int(k) + k0))
+
+    def next_episodes(self, env_ids: Sequence[int]) -> list[Episode]:
+        ids = [int(i) for i in env_ids]
+        if any(not 0 <= i < self.num_envs for i in ids):
+            raise ValueError(f"SplitWind: env ids must be in 0..{self.num_envs - 1}, got {ids}")
+        lo = [i for i in ids if i < self.n_first]
+        hi = [i - self.n_first for i in ids if i >= self.n_first]
+        got_lo = iter(self.first.next_episodes(lo) if lo else [])
+        got_hi = iter(self.rest.next_episodes(hi) if hi else [])
+        out = [next(got_lo) if i < self.n_first else next(got_hi) for i in ids]
+        self.wait_s_total = self.first.wait_s_total + self.rest.wait_s_total
+        return out
+
+    def field_for(self, layout: Layout, wind: WindCondition) -> WindField | None:
+        raise NotImplementedError("SplitWind serves its fields through next_episodes (per env)")
+
+    def close(self) -> None:
+        self.first.close()
+        self.rest.close()
+
+    def describe(self) -> dict[str, Any]:
+        return {"source": self.name, "n_first": self.n_first, "first": self.first.describe(),
+                "rest": self.rest.describe()}
 
 
 def make_wind_source(kind: str, grid_n: int = 128, field_file: str | None = None) -> WindSource:

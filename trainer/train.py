@@ -123,7 +123,7 @@ def header(cfg: TrainConfig, run_dir: Path, resume_path: Path | None, args: argp
         "reward" if n_dagger else "  stage: PPO (rsl-rl) on the paper's reward",
         f"  curriculum: phase 1 still air, 2 random wind, 3 headwinds with retries, 4 all together ({rule}); "
         + (f"OpenFOAM fields of the CFD pool {cfg.sim_overrides['cfd_pool_file']} (its layouts, 8 directions each) "
-         "from phase 2" if cfg.sim_overrides.get("cfd_pool_file") else
+           f"from phase 2 for {_pool_share(cfg)}" if cfg.sim_overrides.get("cfd_pool_file") else
          f"wind model {cfg.wind.model} ({cfg.wind.transfer} transfer) from phase 2"),
         f"  checkpoints: {run_dir / 'latest.pt'} every {cfg.save_every} iterations and on Ctrl-C; metrics "
         f"{run_dir / 'metrics.jsonl'}; networks and rsl-rl logs {run_dir / 'train_log.txt'}",
@@ -173,9 +173,10 @@ def run(args: argparse.Namespace) -> int:
                     break
                 wind_src = None
                 sim_wind = "none"
+                pool_frac = float(cfg.sim_overrides.get("cfd_pool_env_fraction", 1.0))
                 if phase_needs_wind(phase) and cfg.sim_overrides.get("cfd_pool_file"):
-                    sim_wind = "cfd_pool"     # OpenFOAM fields from the pool file: no wind server
-                elif phase_needs_wind(phase):
+                    sim_wind = "cfd_pool"     # OpenFOAM fields from the pool file (all envs: no wind server)
+                if phase_needs_wind(phase) and (sim_wind != "cfd_pool" or pool_frac < 1.0):
                     if link is None:
                         link = WindLink(cfg.wind.model, args.wind_endpoint, cfg.wind.start_server,
                                         log_path=str(run_dir / "wind_server.log"),
@@ -247,6 +248,14 @@ def run(args: argparse.Namespace) -> int:
         if args.export:
             print(f"exported {export_policy(run_dir)}")
     return code
+
+
+def _pool_share(cfg: TrainConfig) -> str:
+    """Which envs fly the CFD pool, for the header."""
+    f = float(cfg.sim_overrides.get("cfd_pool_env_fraction", 1.0))
+    if f >= 1.0:
+        return "every env (no wind server)"
+    return f"{f:.0%} of the envs, the rest in random layouts with wind model {cfg.wind.model} ({cfg.wind.transfer})"
 
 
 def _json_safe(d: dict[str, Any]) -> str:

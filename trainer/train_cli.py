@@ -63,6 +63,9 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
                     help="fly the wind phases in the OpenFOAM fields of this pool of CFD cases instead of the wind "
                          "service (python -m wind_server.data.pool --split train --out runs/cfd_pool/train.npz; "
                          "its layouts, each at 8 directions); 'off' drops a resumed run's pool")
+    ap.add_argument("--cfd-pool-fraction", type=float, default=None,
+                    help="with --cfd-pool: the share of the envs flown in the pool's OpenFOAM fields (default 1: "
+                         "all); the others fly random layouts in the wind service's fields beside them")
     ap.add_argument("--ppo-epochs", type=int, default=None,
                     help="PPO epochs over each rollout (default: the config's; benchmarks.train_speed: 2 of 4 "
                          "is 1.5x the samples/s)")
@@ -128,6 +131,16 @@ def resolve_config(args: argparse.Namespace) -> tuple[TrainConfig, Path, Path | 
             except (FileNotFoundError, ValueError) as e:
                 raise SystemExit(f"error: --cfd-pool: {e}") from None
             ov["cfd_pool_file"] = str(pool.path)
+        else:
+            ov.pop("cfd_pool_env_fraction", None)
+        changes["sim_overrides"] = ov
+    if args.cfd_pool_fraction is not None:
+        ov = dict(changes.get("sim_overrides", cfg.sim_overrides))
+        if not ov.get("cfd_pool_file"):
+            raise SystemExit("error: --cfd-pool-fraction needs --cfd-pool FILE (or a resumed run with a pool)")
+        if not 0.0 < args.cfd_pool_fraction <= 1.0:
+            raise SystemExit(f"error: --cfd-pool-fraction: must be in (0, 1], got {args.cfd_pool_fraction}")
+        ov["cfd_pool_env_fraction"] = float(args.cfd_pool_fraction)
         changes["sim_overrides"] = ov
     if args.ppo_epochs is not None:
         if args.ppo_epochs < 1:

@@ -48,3 +48,31 @@ def test_a_wind_phase_trains_in_the_pool_without_a_wind_server(tmp_path: Path, p
     assert int(meta["curriculum"]["phase"]) == 2
     cfg = json.loads((run / "train_config.json").read_text())
     assert cfg["sim_overrides"]["cfd_pool_file"] == str(pool_file)
+
+
+def test_the_fraction_needs_a_pool_and_reaches_the_config(tmp_path: Path, pool_file: Path) -> None:
+    with pytest.raises(SystemExit, match="needs --cfd-pool"):
+        resolve_config(parse_args(["--run-dir", str(tmp_path / "a"), "--cfd-pool-fraction", "0.5"]))
+    with pytest.raises(SystemExit, match=r"must be in \(0, 1\]"):
+        resolve_config(parse_args(["--run-dir", str(tmp_path / "b"), "--cfd-pool", str(pool_file),
+                                   "--cfd-pool-fraction", "1.5"]))
+    cfg, _, _ = resolve_config(parse_args(["--run-dir", str(tmp_path / "c"), "--cfd-pool", str(pool_file),
+                                           "--cfd-pool-fraction", "0.25"]))
+    assert cfg.sim_overrides["cfd_pool_env_fraction"] == 0.25
+
+
+def test_a_mixed_wind_phase_flies_the_pool_beside_the_wind_server(tmp_path: Path, pool_file: Path) -> None:
+    """Fraction 0.5 of 4 envs: the trainer starts the (analytic) wind server for the two envs off the pool,
+    trains 2 phase-2 iterations and stops the server."""
+    from trainer.train import main as train_main
+
+    run = tmp_path / "mix"
+    assert train_main(["--quick", "--num-envs", "4", "--steps-per-env", "8", "--no-progress", "--iterations", "2",
+                       "--start-phase", "2", "--imitation-iterations", "0", "--wind-model", "analytic",
+                       "--wind-endpoint", "tcp/127.0.0.1:7491", "--cfd-pool", str(pool_file),
+                       "--cfd-pool-fraction", "0.5", "--run-dir", str(run)]) == 0
+    cfg = json.loads((run / "train_config.json").read_text())
+    assert cfg["sim_overrides"]["cfd_pool_env_fraction"] == 0.5
+    assert '"event": "stopped"' in (run / "wind_server.log").read_text()
+    lines = [json.loads(x) for x in (run / "metrics.jsonl").read_text().splitlines()]
+    assert [m["phase"] for m in lines] == [2, 2]
