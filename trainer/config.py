@@ -83,6 +83,12 @@ class WindConfig:
     request_timeout_s: float = 30.0
     precision: str = "auto"             # the surrogate server's --precision when the trainer starts it
     outage_s: float = 900.0             # ride out a wind-service outage this long (backoff), then stop with an error
+    pool_fields: str = "openfoam"       # with a CFD pool: its OpenFOAM fields, or "service" (the model's own
+                                        # fields of the pool's layouts and directions: a control run)
+
+    def __post_init__(self) -> None:
+        if self.pool_fields not in ("openfoam", "service"):
+            raise ValueError(f"WindConfig.pool_fields: {self.pool_fields!r} is not 'openfoam' or 'service'")
 
 
 @dataclass(frozen=True)

@@ -122,8 +122,8 @@ def header(cfg: TrainConfig, run_dir: Path, resume_path: Path | None, args: argp
         f"  stages: {min(n_dagger, total)} DAgger iterations from the planning pilot, then PPO (rsl-rl) on the paper's "
         "reward" if n_dagger else "  stage: PPO (rsl-rl) on the paper's reward",
         f"  curriculum: phase 1 still air, 2 random wind, 3 headwinds with retries, 4 all together ({rule}); "
-        + (f"OpenFOAM fields of the CFD pool {cfg.sim_overrides['cfd_pool_file']} (its layouts, 8 directions each) "
-           f"from phase 2 for {_pool_share(cfg)}" if cfg.sim_overrides.get("cfd_pool_file") else
+        + (f"the CFD pool {cfg.sim_overrides['cfd_pool_file']} (its layouts, 8 directions each) from phase 2 "
+           f"for {_pool_share(cfg)}" if cfg.sim_overrides.get("cfd_pool_file") else
          f"wind model {cfg.wind.model} ({cfg.wind.transfer} transfer) from phase 2"),
         f"  checkpoints: {run_dir / 'latest.pt'} every {cfg.save_every} iterations and on Ctrl-C; metrics "
         f"{run_dir / 'metrics.jsonl'}; networks and rsl-rl logs {run_dir / 'train_log.txt'}",
@@ -174,7 +174,8 @@ def run(args: argparse.Namespace) -> int:
                 wind_src = None
                 sim_wind = "none"
                 pool_frac = float(cfg.sim_overrides.get("cfd_pool_env_fraction", 1.0))
-                if phase_needs_wind(phase) and cfg.sim_overrides.get("cfd_pool_file"):
+                if (phase_needs_wind(phase) and cfg.sim_overrides.get("cfd_pool_file")
+                        and cfg.wind.pool_fields == "openfoam"):
                     sim_wind = "cfd_pool"     # OpenFOAM fields from the pool file (all envs: no wind server)
                 if phase_needs_wind(phase) and (sim_wind != "cfd_pool" or pool_frac < 1.0):
                     if link is None:
@@ -253,9 +254,13 @@ def run(args: argparse.Namespace) -> int:
 def _pool_share(cfg: TrainConfig) -> str:
     """Which envs fly the CFD pool, for the header."""
     f = float(cfg.sim_overrides.get("cfd_pool_env_fraction", 1.0))
+    if cfg.wind.pool_fields == "service":
+        return (f"{f:.0%} of the envs, flown in wind model {cfg.wind.model}'s fields of them, not the pool's "
+                "OpenFOAM fields (a control)")
     if f >= 1.0:
-        return "every env (no wind server)"
-    return f"{f:.0%} of the envs, the rest in random layouts with wind model {cfg.wind.model} ({cfg.wind.transfer})"
+        return "every env, in its OpenFOAM fields (no wind server)"
+    return (f"{f:.0%} of the envs in its OpenFOAM fields, the rest in random layouts with wind model "
+            f"{cfg.wind.model} ({cfg.wind.transfer})")
 
 
 def _json_safe(d: dict[str, Any]) -> str:

@@ -63,6 +63,9 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
                     help="fly the wind phases in the OpenFOAM fields of this pool of CFD cases instead of the wind "
                          "service (python -m wind_server.data.pool --split train --out runs/cfd_pool/train.npz; "
                          "its layouts, each at 8 directions); 'off' drops a resumed run's pool")
+    ap.add_argument("--cfd-pool-wind", choices=("openfoam", "service"), default=None,
+                    help="with --cfd-pool: fly the pool's OpenFOAM fields (default) or the wind service's fields "
+                         "of the same layouts and directions (a control: the pool's layouts without its CFD)")
     ap.add_argument("--cfd-pool-fraction", type=float, default=None,
                     help="with --cfd-pool: the share of the envs flown in the pool's OpenFOAM fields (default 1: "
                          "all); the others fly random layouts in the wind service's fields beside them")
@@ -112,6 +115,8 @@ def resolve_config(args: argparse.Namespace) -> tuple[TrainConfig, Path, Path | 
         wind = dataclasses.replace(wind, model=args.wind_model)
     if args.no_start_server:
         wind = dataclasses.replace(wind, start_server=False)
+    if args.cfd_pool_wind is not None:
+        wind = dataclasses.replace(wind, pool_fields=args.cfd_pool_wind)
     changes["wind"] = wind
     if args.imitation_iterations is not None:
         changes["imitation"] = dataclasses.replace(cfg.imitation, iterations=args.imitation_iterations)

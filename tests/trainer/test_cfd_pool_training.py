@@ -76,3 +76,20 @@ def test_a_mixed_wind_phase_flies_the_pool_beside_the_wind_server(tmp_path: Path
     assert '"event": "stopped"' in (run / "wind_server.log").read_text()
     lines = [json.loads(x) for x in (run / "metrics.jsonl").read_text().splitlines()]
     assert [m["phase"] for m in lines] == [2, 2]
+
+
+def test_the_control_flies_the_pools_layouts_in_the_service_wind(tmp_path: Path, pool_file: Path) -> None:
+    """--cfd-pool-wind service: the pool's layouts and directions, the wind server's fields (it is started)."""
+    from trainer.config import WindConfig
+    from trainer.train import main as train_main
+
+    with pytest.raises(ValueError, match="pool_fields"):
+        WindConfig(pool_fields="les")
+    run = tmp_path / "control"
+    assert train_main(["--quick", "--num-envs", "2", "--steps-per-env", "8", "--no-progress", "--iterations", "1",
+                       "--start-phase", "2", "--imitation-iterations", "0", "--wind-model", "analytic",
+                       "--wind-endpoint", "tcp/127.0.0.1:7492", "--cfd-pool", str(pool_file),
+                       "--cfd-pool-wind", "service", "--run-dir", str(run)]) == 0
+    cfg = json.loads((run / "train_config.json").read_text())
+    assert cfg["wind"]["pool_fields"] == "service" and cfg["sim_overrides"]["cfd_pool_file"] == str(pool_file)
+    assert '"event": "stopped"' in (run / "wind_server.log").read_text()
