@@ -133,8 +133,9 @@ class SimConfig:
     ``cfd_pool_file``: layouts are drawn from that pool of CFD cases (each at ``cfd_pool_symmetries`` of its D4
     symmetries) and each episode's wind direction is its case's; with ``wind_source="cfd_pool"`` it also flies
     their OpenFOAM fields (any other source, e.g. the wind service, computes its own field for those layouts).
-    ``cfd_pool_env_fraction`` < 1 keeps the pool to the first ``round(f * num_envs)`` envs (at least one): the
-    others draw random layouts and fly the wind source passed to the env (e.g. the wind service), side by side.
+    ``cfd_pool_env_fraction`` < 1 keeps the pool to the first ``round(f * num_envs)`` envs (at least one, and at
+    least one env left off it): the others draw random layouts and fly the wind source passed to the env (e.g. the
+    wind service), side by side.
     """
 
     num_envs: int = 64
@@ -195,7 +196,9 @@ class SimConfig:
         n = int(num_envs if num_envs is not None else self.num_envs)
         if not self.cfd_pool_file:
             return 0
-        return n if self.cfd_pool_env_fraction >= 1.0 else min(n, max(1, round(self.cfd_pool_env_fraction * n)))
+        if self.cfd_pool_env_fraction >= 1.0:
+            return n
+        return max(1, min(n - 1, round(self.cfd_pool_env_fraction * n)))   # a split keeps an env on each side
 
     @property
     def substeps(self) -> int:

@@ -52,6 +52,9 @@ class DistrictCore:
                     raise ValueError(f"DistrictCore: cfd_pool_env_fraction {cfg.cfd_pool_env_fraction} puts "
                                      f"{n - k_pool} of {n} envs off the pool; pass their wind source (wind=...)")
                 wind = SplitWind(CfdPoolWind(self.pool), wind, k_pool)
+            elif cfg.cfd_pool_env_fraction < 1.0:   # one env: nothing to split, and the given source would go unused
+                raise ValueError(f"DistrictCore: cfd_pool_env_fraction {cfg.cfd_pool_env_fraction} needs at least 2 "
+                                 f"envs to split, got {n}; use fraction 1 for a single env")
             elif wind is None:
                 wind = CfdPoolWind(self.pool)
         self.source = wind if wind is not None else make_wind_source(cfg.wind_source, cfg.wind_grid_n,

@@ -3,6 +3,7 @@ rest on another source (the wind service in training), each part seeing its own 
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 from typing import Any
 
@@ -86,13 +87,14 @@ def test_the_fraction_is_checked_and_rounds_to_at_least_one_env() -> None:
     assert SimConfig(num_envs=64, cfd_pool_file="p.npz", cfd_pool_env_fraction=0.25).pool_envs() == 16
     assert SimConfig(num_envs=3, cfd_pool_file="p.npz", cfd_pool_env_fraction=0.01).pool_envs() == 1
     assert SimConfig(num_envs=3, cfd_pool_file="p.npz").pool_envs() == 3
+    assert SimConfig(num_envs=4, cfd_pool_file="p.npz", cfd_pool_env_fraction=0.9).pool_envs() == 3  # not 4: a split
     assert SimConfig(num_envs=3).pool_envs() == 0
 
 
 def test_the_env_flies_half_its_envs_in_the_pool_and_half_in_the_given_source(tmp_path: Path) -> None:
     """4 envs, fraction 0.5: envs 0-1 fly pool layouts in their OpenFOAM fields (|U| = 0.5 U_in everywhere in
     this hand-made pool), envs 2-3 random layouts in the uniform free stream (|U| = U_in); without a source for
-    the others the env says what to pass."""
+    the others, or with one env only, the env says what to do."""
     from sim_server.config import SimConfig, TaskConfig
     from sim_server.vec_env import DistrictVecEnv
     from tests.sim.test_cfd_pool import _write_pool
@@ -102,6 +104,8 @@ def test_the_env_flies_half_its_envs_in_the_pool_and_half_in_the_given_source(tm
                     task=TaskConfig(wind_mode="random", speed_range_ms=(4.0, 8.0)))
     with pytest.raises(ValueError, match="pass their wind source"):
         DistrictVecEnv(cfg)
+    with pytest.raises(ValueError, match="at least 2 envs"):
+        DistrictVecEnv(dataclasses.replace(cfg, num_envs=1), wind=UniformWind())
     env = DistrictVecEnv(cfg, wind=UniformWind())
     try:
         core = env.core

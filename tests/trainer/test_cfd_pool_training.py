@@ -17,6 +17,15 @@ def pool_file(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return write_pool(split_cases("train")[:3], tmp_path_factory.mktemp("pool") / "pool.npz")
 
 
+def _train_phase2(run: Path, envs: int, iterations: int, *extra: str) -> int:
+    """A quick pure-PPO run that starts in phase 2 (a wind phase), with ``extra`` flags."""
+    from trainer.train import main as train_main
+
+    return train_main(["--quick", "--num-envs", str(envs), "--steps-per-env", "8", "--no-progress",
+                       "--iterations", str(iterations), "--start-phase", "2", "--imitation-iterations", "0",
+                       "--run-dir", str(run), *extra])
+
+
 def test_the_flag_reaches_the_config_and_off_drops_it(tmp_path: Path, pool_file: Path) -> None:
     cfg, _, _ = resolve_config(parse_args(["--run-dir", str(tmp_path / "a"), "--cfd-pool", str(pool_file)]))
     assert cfg.sim_overrides["cfd_pool_file"] == str(pool_file)
@@ -36,13 +45,10 @@ def test_a_wind_phase_trains_in_the_pool_without_a_wind_server(tmp_path: Path, p
     """Phase 2 from the start, 2 iterations: the run never opens a wind link (none listens on the endpoint it
     would use, and --no-start-server would make that an error), and its checkpoint keeps the pool."""
     from trainer.checkpoint import checkpoint_meta
-    from trainer.train import main as train_main
 
     run = tmp_path / "run"
-    assert train_main(["--quick", "--num-envs", "2", "--steps-per-env", "8", "--no-progress", "--iterations", "2",
-                       "--start-phase", "2", "--imitation-iterations", "0", "--no-start-server",
-                       "--wind-endpoint", "tcp/127.0.0.1:1", "--cfd-pool", str(pool_file),
-                       "--run-dir", str(run)]) == 0
+    assert _train_phase2(run, 2, 2, "--no-start-server", "--wind-endpoint", "tcp/127.0.0.1:1",
+                         "--cfd-pool", str(pool_file)) == 0
     meta = checkpoint_meta(run / "latest.pt")
     assert meta["train_config"]["sim_overrides"]["cfd_pool_file"] == str(pool_file)
     assert int(meta["curriculum"]["phase"]) == 2
@@ -64,13 +70,9 @@ def test_the_fraction_needs_a_pool_and_reaches_the_config(tmp_path: Path, pool_f
 def test_a_mixed_wind_phase_flies_the_pool_beside_the_wind_server(tmp_path: Path, pool_file: Path) -> None:
     """Fraction 0.5 of 4 envs: the trainer starts the (analytic) wind server for the two envs off the pool,
     trains 2 phase-2 iterations and stops the server."""
-    from trainer.train import main as train_main
-
     run = tmp_path / "mix"
-    assert train_main(["--quick", "--num-envs", "4", "--steps-per-env", "8", "--no-progress", "--iterations", "2",
-                       "--start-phase", "2", "--imitation-iterations", "0", "--wind-model", "analytic",
-                       "--wind-endpoint", "tcp/127.0.0.1:7491", "--cfd-pool", str(pool_file),
-                       "--cfd-pool-fraction", "0.5", "--run-dir", str(run)]) == 0
+    assert _train_phase2(run, 4, 2, "--wind-model", "analytic", "--wind-endpoint", "tcp/127.0.0.1:7491",
+                         "--cfd-pool", str(pool_file), "--cfd-pool-fraction", "0.5") == 0
     cfg = json.loads((run / "train_config.json").read_text())
     assert cfg["sim_overrides"]["cfd_pool_env_fraction"] == 0.5
     assert '"event": "stopped"' in (run / "wind_server.log").read_text()
@@ -81,15 +83,12 @@ def test_a_mixed_wind_phase_flies_the_pool_beside_the_wind_server(tmp_path: Path
 def test_the_control_flies_the_pools_layouts_in_the_service_wind(tmp_path: Path, pool_file: Path) -> None:
     """--cfd-pool-wind service: the pool's layouts and directions, the wind server's fields (it is started)."""
     from trainer.config import WindConfig
-    from trainer.train import main as train_main
 
     with pytest.raises(ValueError, match="pool_fields"):
         WindConfig(pool_fields="les")
     run = tmp_path / "control"
-    assert train_main(["--quick", "--num-envs", "2", "--steps-per-env", "8", "--no-progress", "--iterations", "1",
-                       "--start-phase", "2", "--imitation-iterations", "0", "--wind-model", "analytic",
-                       "--wind-endpoint", "tcp/127.0.0.1:7492", "--cfd-pool", str(pool_file),
-                       "--cfd-pool-wind", "service", "--run-dir", str(run)]) == 0
+    assert _train_phase2(run, 2, 1, "--wind-model", "analytic", "--wind-endpoint", "tcp/127.0.0.1:7492",
+                         "--cfd-pool", str(pool_file), "--cfd-pool-wind", "service") == 0
     cfg = json.loads((run / "train_config.json").read_text())
     assert cfg["wind"]["pool_fields"] == "service" and cfg["sim_overrides"]["cfd_pool_file"] == str(pool_file)
     assert '"event": "stopped"' in (run / "wind_server.log").read_text()
