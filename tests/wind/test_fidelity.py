@@ -134,3 +134,22 @@ def test_store_build_can_exclude_a_frozen_store(tmp_path: Path) -> None:
     more = tmp_path / "more.npz"
     assert main(["build", "--dirs", str(folder), "--out", str(more), "--exclude", str(frozen)]) == 0
     assert [c.name for c in load_store(more)] == [sorted(GENERATED_DIR.glob("case_*.npz"))[3].stem]
+
+
+def test_pseudo_accepts_several_stores_and_refuses_repeats(tmp_path: Path) -> None:
+    """``--pseudo a.npz,b.npz`` trains on both stores' districts; a district held twice, a missing file or
+    stores of two fidelities are refused with a message that names the fix."""
+    from wind_server.data.store import load_all_cases
+    from wind_server.surrogate.train import load_pseudo_stores
+    real = load_all_cases()[:2]
+    a = save_store([_steady_copy(real[0], 0)], tmp_path / "a.npz")
+    b = save_store([_steady_copy(real[1], 1)], tmp_path / "b.npz")
+    assert [c.name for c in load_pseudo_stores(f"{a},{b}")] == ["steady_0", "steady_1"]
+    with pytest.raises(ValueError, match="held twice"):
+        load_pseudo_stores(f"{a},{a}")
+    with pytest.raises(FileNotFoundError, match="no such file"):
+        load_pseudo_stores(f"{a},{tmp_path / 'missing.npz'}")
+    teacher = save_store([replace(real[1], name="teacher_1", layout=transform_layout(real[1].layout, 2))],
+                         tmp_path / "teacher.npz")
+    with pytest.raises(ValueError, match="mix fidelities"):
+        load_pseudo_stores(f"{a},{teacher}")

@@ -28,7 +28,7 @@ from protocol.dataclass_cli import add_dataclass_args, dataclass_from_args
 from wind_server.data.cases import Case
 from wind_server.data.dataset import build_tensors
 from wind_server.data.splits import SplitConfig, make_split, save_split
-from wind_server.data.store import load_all_cases
+from wind_server.data.store import load_all_cases, load_store
 from wind_server.geometry import N_LABELS
 from wind_server.surrogate.losses import LOSSES, loss_fn, rel_l2_velocity
 from wind_server.surrogate.model import ModelConfig, SurrogateNet, count_parameters
@@ -120,6 +120,30 @@ def _select(cases: list[Case], names: list[list[Any]]) -> list[Case]:
     return [by[tuple(n)] for n in names]
 
 
+def load_pseudo_stores(paths: str) -> list[Case]:
+    """The cases of one store or of several, comma-separated (``a.npz,b.npz``); raises if a file is missing, if
+    the stores mix fidelities (teacher labels and steady CFD train different heads) or if a district repeats."""
+    cases: list[Case] = []
+    for part in [q.strip() for q in paths.split(",") if q.strip()]:
+        p = Path(part)
+        if not p.is_file():
+            raise FileNotFoundError(f"--pseudo {p}: no such file; make it with python -m wind_server.surrogate.distill "
+                                    "or python -m wind_server.data.store build")
+        cases += load_store(p)
+    if not cases:
+        raise ValueError(f"--pseudo {paths!r}: no cases in these stores")
+    kinds = {c.fidelity for c in cases}
+    if len(kinds) > 1:
+        raise ValueError(f"--pseudo {paths}: the stores mix fidelities {sorted(kinds)}; train one kind at a time")
+    seen: set[tuple] = set()
+    for c in cases:
+        key = (c.layout_key, round(c.wind.angle_deg, 3), round(c.wind.speed_ms, 3))
+        if key in seen:
+            raise ValueError(f"--pseudo {paths}: case {c.name} is held twice; build the stores with --exclude")
+        seen.add(key)
+    return cases
+
+
 def _add_pseudo(path: str, mcfg: ModelConfig, x: torch.Tensor, y: torch.Tensor, air: torch.Tensor,
                 real: list[Case], symmetries: int = 1, only: bool = False,
                 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor, int]:
@@ -129,14 +153,10 @@ def _add_pseudo(path: str, mcfg: ModelConfig, x: torch.Tensor, y: torch.Tensor, 
     head (1 for low-fidelity labels of a model with ``fidelity_heads``, else 0)."""
     if symmetries not in (1, 8):
         raise ValueError(f"pseudo_symmetries must be 1 or 8, got {symmetries}")
-    from wind_server.data.store import load_store
-    p = Path(path)
-    if not p.is_file():
-        raise FileNotFoundError(f"--pseudo {p}: no such file; make it with python -m wind_server.surrogate.distill")
-    pseudo = load_store(p)
+    pseudo = load_pseudo_stores(path)
     clash = {c.layout_key for c in pseudo} & {c.layout_key for c in real}
     if clash:
-        raise ValueError(f"--pseudo {p}: {len(clash)} districts equal CFD layouts (e.g. {sorted(clash)[0]})")
+        raise ValueError(f"--pseudo {path}: {len(clash)} districts equal CFD layouts (e.g. {sorted(clash)[0]})")
     xp, yp, ap = build_tensors(pseudo, symmetries=tuple(range(symmetries)), channels=mcfg.channels,
                                canonical=mcfg.canonical)
     head = 1 if mcfg.fidelity_heads and pseudo[0].fidelity != "urans" else 0
@@ -315,8 +335,8 @@ def main(argv: list[str] | None = None) -> int:
         "weight_decay": "AdamW decoupled weight decay",
         "max_train_cases": "use at most this many training cases (0 = all; small values for tests)",
         "train_layouts": "train on a seeded random subset of this many training layouts (validation unchanged)",
-        "pseudo": "store npz of extra districts: teacher-labelled (python -m wind_server.surrogate.distill) or "
-                  "low-fidelity OpenFOAM (data/wind_steady_f16.npz)",
+        "pseudo": "store npz of extra districts, or several comma-separated: teacher-labelled (python -m "
+                  "wind_server.surrogate.distill) or low-fidelity OpenFOAM (data/wind_steady_f16.npz)",
         "pseudo_symmetries": "samples per extra district: 1 (as stored) or 8 (all symmetries)",
         "pseudo_only": "train on the extra districts alone (pre-training); validation stays on the URANS cases",
         "init_from": "start from this checkpoint's weights and model config"})
