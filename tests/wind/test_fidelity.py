@@ -153,3 +153,22 @@ def test_pseudo_accepts_several_stores_and_refuses_repeats(tmp_path: Path) -> No
                          tmp_path / "teacher.npz")
     with pytest.raises(ValueError, match="mix fidelities"):
         load_pseudo_stores(f"{a},{teacher}")
+
+
+def test_strong_zone_loss_hand_computed() -> None:
+    """A 1 x 4 strip, all air, threshold 1.0 U_in: truth u_x = (0.5, 2, 0.5, 0.5), prediction (0.5, 1, 0.5, 1.5).
+    The zone is cell 1 (strong in both) and cell 3 (a jet the prediction invents): error (1 - 2)^2 + (1.5 - 0.5)^2
+    = 2 over the truth's 2^2 + 0.5^2 = 4.25 there, sqrt(2 / 4.25). A case without strong wind scores 0, and the
+    loss adds the term to rel_l2 with STRONG_WEIGHT."""
+    from wind_server.surrogate.losses import STRONG_WEIGHT, loss_fn, rel_l2_strong_zone
+    y = torch.zeros(1, 3, 1, 4)
+    y[0, 0, 0] = torch.tensor([0.5, 2.0, 0.5, 0.5])
+    pred = torch.zeros_like(y)
+    pred[0, 0, 0] = torch.tensor([0.5, 1.0, 0.5, 1.5])
+    air = torch.ones(1, 1, 1, 4)
+    assert float(rel_l2_strong_zone(pred, y, air)) == pytest.approx((2.0 / 4.25) ** 0.5)
+    calm = torch.full_like(y, 0.5)
+    assert float(rel_l2_strong_zone(calm * 0.9, calm, air)) == 0.0
+    std = torch.ones(3)
+    gap = float(loss_fn("rel_l2_strong", pred, y, air, std)) - float(loss_fn("rel_l2", pred, y, air, std))
+    assert gap == pytest.approx(STRONG_WEIGHT * (2.0 / 4.25) ** 0.5)

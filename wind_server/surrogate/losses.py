@@ -8,9 +8,13 @@ from __future__ import annotations
 
 import torch
 
-LOSSES = ("mae", "mse", "rel_l2", "rel_l2_grad")
+LOSSES = ("mae", "mse", "rel_l2", "rel_l2_grad", "rel_l2_strong")
 GRAD_WEIGHT = 0.5
 """Weight of the gradient term of ``rel_l2_grad`` against the field term."""
+STRONG_WEIGHT = 1.0
+"""Weight of the strong-zone term of ``rel_l2_strong`` against the field term."""
+STRONG_ZONE_U = 1.0
+"""|u| / U_in from which a cell counts as strong wind for ``rel_l2_strong`` (in the truth or the prediction)."""
 
 
 def rel_l2_velocity(pred: torch.Tensor, y: torch.Tensor, air: torch.Tensor) -> torch.Tensor:
@@ -39,15 +43,32 @@ def rel_l2_velocity_gradient(pred: torch.Tensor, y: torch.Tensor, air: torch.Ten
     return torch.sqrt(err / ref.clamp_min(1e-12))
 
 
+def rel_l2_strong_zone(pred: torch.Tensor, y: torch.Tensor, air: torch.Tensor,
+                       threshold: float = STRONG_ZONE_U) -> torch.Tensor:
+    """(B,) relative L2 of velocity over the cells where the truth OR the prediction has |u| >= ``threshold``
+    (units of U_in): jets missed and jets invented both count, because a drone is trapped by where the strong
+    wind is, which the whole-field error dilutes (strong cells are a few per cent of the air). 0 for a case
+    without such cells."""
+    speed_y = torch.sqrt((y[:, :2] ** 2).sum(dim=1, keepdim=True))
+    speed_p = torch.sqrt((pred[:, :2].detach() ** 2).sum(dim=1, keepdim=True))
+    zone = air * ((speed_y >= threshold) | (speed_p >= threshold)).to(air.dtype)
+    err = ((pred[:, :2] - y[:, :2]) ** 2 * zone).sum(dim=(1, 2, 3))
+    ref = ((y[:, :2]) ** 2 * zone).sum(dim=(1, 2, 3))
+    return torch.where(ref > 0, torch.sqrt(err / ref.clamp_min(1e-12)), torch.zeros_like(ref))
+
+
 def loss_fn(name: str, pred: torch.Tensor, y: torch.Tensor, air: torch.Tensor, out_std: torch.Tensor,
             p_weight: float = 0.25) -> torch.Tensor:
     """Scalar loss. 'mae' / 'mse': mean |.| / (.)^2 of the std-normalised error over air cells and channels
     (the p channel weighted by ``p_weight``); 'rel_l2': mean per-case velocity relative L2 + p_weight x the
-    pressure's; 'rel_l2_grad': 'rel_l2' + ``GRAD_WEIGHT`` x the velocity gradient's relative L2."""
-    if name in ("rel_l2", "rel_l2_grad"):
+    pressure's; 'rel_l2_grad': 'rel_l2' + ``GRAD_WEIGHT`` x the velocity gradient's relative L2;
+    'rel_l2_strong': 'rel_l2' + ``STRONG_WEIGHT`` x the relative L2 inside the strong-wind zones."""
+    if name in ("rel_l2", "rel_l2_grad", "rel_l2_strong"):
         base = rel_l2_velocity(pred, y, air) + p_weight * rel_l2_pressure(pred, y, air)
         if name == "rel_l2_grad":
             base = base + GRAD_WEIGHT * rel_l2_velocity_gradient(pred, y, air)
+        if name == "rel_l2_strong":
+            base = base + STRONG_WEIGHT * rel_l2_strong_zone(pred, y, air)
         return base.mean()
     w = torch.tensor([1.0, 1.0, p_weight], dtype=pred.dtype).view(1, 3, 1, 1)
     e = (pred - y) / out_std.view(1, 3, 1, 1)
