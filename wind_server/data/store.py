@@ -79,15 +79,16 @@ def load_store(path: Path = STORE_PATH) -> list[Case]:
     return out
 
 
-def _case_id(c: Case) -> tuple:
+def case_id(c: Case) -> tuple:
+    """A case's identity across folders and stores: (layout key, inlet angle, inlet speed), rounded to 1e-3."""
     return (c.layout_key, round(c.wind.angle_deg, 3), round(c.wind.speed_ms, 3))
 
 
 def load_all_cases(dirs: list[Path] | None = None, store: Path | None = STORE_PATH) -> list[Case]:
     """Folder cases (shared + generated, when present) plus store cases not among them, sorted by name."""
     folder = load_cases(dirs)
-    seen = {_case_id(c) for c in folder}
-    extra = [c for c in (load_store(store) if store is not None else []) if _case_id(c) not in seen]
+    seen = {case_id(c) for c in folder}
+    extra = [c for c in (load_store(store) if store is not None else []) if case_id(c) not in seen]
     cases = sorted(folder + extra, key=lambda c: (c.name, c.wind.speed_ms))
     low = [c.name for c in cases if c.fidelity != "urans"]
     if dirs is None and low:
@@ -135,8 +136,8 @@ def main(argv: list[str] | None = None) -> int:
     if args.command == "build":
         cases = load_all_cases(args.dirs, store=args.out)
         if args.exclude is not None:   # e.g. the labels a shipped model was trained on, kept frozen
-            used = {_case_id(c) for c in load_store(args.exclude)}
-            cases = [c for c in cases if _case_id(c) not in used]
+            used = {case_id(c) for c in load_store(args.exclude)}
+            cases = [c for c in cases if case_id(c) not in used]
         path = save_store(cases, args.out)
         print(json.dumps({"cases": len(cases), "path": str(path), "bytes": path.stat().st_size}))
     elif args.command == "reynolds":

@@ -28,7 +28,7 @@ from protocol.dataclass_cli import add_dataclass_args, dataclass_from_args
 from wind_server.data.cases import Case
 from wind_server.data.dataset import build_tensors
 from wind_server.data.splits import SplitConfig, make_split, save_split
-from wind_server.data.store import load_all_cases, load_store
+from wind_server.data.store import case_id, load_all_cases, load_store
 from wind_server.geometry import N_LABELS
 from wind_server.surrogate.losses import LOSSES, loss_fn, rel_l2_velocity
 from wind_server.surrogate.model import ModelConfig, SurrogateNet, count_parameters
@@ -137,7 +137,7 @@ def load_pseudo_stores(paths: str) -> list[Case]:
         raise ValueError(f"--pseudo {paths}: the stores mix fidelities {sorted(kinds)}; train one kind at a time")
     seen: set[tuple] = set()
     for c in cases:
-        key = (c.layout_key, round(c.wind.angle_deg, 3), round(c.wind.speed_ms, 3))
+        key = case_id(c)
         if key in seen:
             raise ValueError(f"--pseudo {paths}: case {c.name} is held twice; build the stores with --exclude")
         seen.add(key)
