@@ -172,3 +172,7 @@ def test_strong_zone_loss_hand_computed() -> None:
     std = torch.ones(3)
     gap = float(loss_fn("rel_l2_strong", pred, y, air, std)) - float(loss_fn("rel_l2", pred, y, air, std))
     assert gap == pytest.approx(STRONG_WEIGHT * (2.0 / 4.25) ** 0.5)
+    # the weight and threshold of TrainConfig: at 1.8 U_in only cell 1 is strong: (1 - 2)^2 / 2^2 -> 0.5, x 2
+    gap = float(loss_fn("rel_l2_strong", pred, y, air, std, strong_weight=2.0, strong_zone_u=1.8)) - \
+        float(loss_fn("rel_l2", pred, y, air, std))
+    assert gap == pytest.approx(2.0 * 0.5)

@@ -58,17 +58,19 @@ def rel_l2_strong_zone(pred: torch.Tensor, y: torch.Tensor, air: torch.Tensor,
 
 
 def loss_fn(name: str, pred: torch.Tensor, y: torch.Tensor, air: torch.Tensor, out_std: torch.Tensor,
-            p_weight: float = 0.25) -> torch.Tensor:
+            p_weight: float = 0.25, strong_weight: float = STRONG_WEIGHT,
+            strong_zone_u: float = STRONG_ZONE_U) -> torch.Tensor:
     """Scalar loss. 'mae' / 'mse': mean |.| / (.)^2 of the std-normalised error over air cells and channels
     (the p channel weighted by ``p_weight``); 'rel_l2': mean per-case velocity relative L2 + p_weight x the
     pressure's; 'rel_l2_grad': 'rel_l2' + ``GRAD_WEIGHT`` x the velocity gradient's relative L2;
-    'rel_l2_strong': 'rel_l2' + ``STRONG_WEIGHT`` x the relative L2 inside the strong-wind zones."""
+    'rel_l2_strong': 'rel_l2' + ``strong_weight`` x the relative L2 inside the strong-wind zones (cells with
+    |u| >= ``strong_zone_u`` U_in in the truth or the prediction)."""
     if name in ("rel_l2", "rel_l2_grad", "rel_l2_strong"):
         base = rel_l2_velocity(pred, y, air) + p_weight * rel_l2_pressure(pred, y, air)
         if name == "rel_l2_grad":
             base = base + GRAD_WEIGHT * rel_l2_velocity_gradient(pred, y, air)
         if name == "rel_l2_strong":
-            base = base + STRONG_WEIGHT * rel_l2_strong_zone(pred, y, air)
+            base = base + strong_weight * rel_l2_strong_zone(pred, y, air, strong_zone_u)
         return base.mean()
     w = torch.tensor([1.0, 1.0, p_weight], dtype=pred.dtype).view(1, 3, 1, 1)
     e = (pred - y) / out_std.view(1, 3, 1, 1)

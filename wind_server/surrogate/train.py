@@ -30,7 +30,7 @@ from wind_server.data.dataset import build_tensors
 from wind_server.data.splits import SplitConfig, make_split, save_split
 from wind_server.data.store import case_id, load_all_cases, load_store
 from wind_server.geometry import N_LABELS
-from wind_server.surrogate.losses import LOSSES, loss_fn, rel_l2_velocity
+from wind_server.surrogate.losses import LOSSES, STRONG_WEIGHT, STRONG_ZONE_U, loss_fn, rel_l2_velocity
 from wind_server.surrogate.model import ModelConfig, SurrogateNet, count_parameters
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -46,6 +46,8 @@ class TrainConfig:
     weight_decay: float = 1e-5
     loss: str = "rel_l2"
     p_weight: float = 0.25
+    strong_weight: float = STRONG_WEIGHT  # rel_l2_strong: weight of the strong-zone term
+    strong_zone_u: float = STRONG_ZONE_U  # rel_l2_strong: |u| / U_in from which a cell is strong wind
     seed: int = 0
     threads: int = 1                  # measured: 2 threads 24 ms/sample on idle cores, but ~300 ms/sample beside the CFD generator (1: ~46)
     chunk_minutes: float = 12.0
@@ -287,7 +289,8 @@ def train(tcfg: TrainConfig, mcfg: ModelConfig, resume: bool, ckpt: Path, state_
             pred = net.forward_heads(xb, atr[j])
             if mcfg.fidelity_heads:   # each sample's own head: URANS (0) or low fidelity (1)
                 pred = torch.where(htr[j].view(-1, 1, 1, 1) == 1, pred[:, 3:], pred[:, :3])
-            loss = loss_fn(tcfg.loss, pred, ytr[j], atr[j], net.out_std[:3], tcfg.p_weight)
+            loss = loss_fn(tcfg.loss, pred, ytr[j], atr[j], net.out_std[:3], tcfg.p_weight, tcfg.strong_weight,
+                           tcfg.strong_zone_u)
             opt.zero_grad(set_to_none=True)
             loss.backward()
             opt.step()
