@@ -2,6 +2,7 @@
 the surrogate's own prediction of the same case, side by side (the paper's Sec. 5.3, and the flight gap).
 
     python -m benchmarks.validation [--quick] [--episodes 10] [--manhattan-episodes 25] [--out results/validation.json]
+    python -m benchmarks.validation --split val ...   # the surrogate's validation layouts: for choosing between models
 
 Cases: every layout of the test split (``data/wind_split.json``: never trained on by the surrogate; 3 of them,
 seeds 1012, 1014, 1017, lie in the policy's training pool of seeds 0-1023) in its own OpenFOAM case, at its own direction, at ``--speeds`` (default 3, 10.5, 18 m/s:
@@ -10,7 +11,9 @@ Manhattan cases (``data/manhattan``: the paper's NW / SE winds at 5 and 10 m/s, 
 generator). Each (pilot, field) pair flies the same cases with the same sim seed, hence the same start/target
 pairs episode for episode (checked). Outcomes per episode; ``success_gap`` = success in the surrogate's field minus
 success in OpenFOAM's, over the test layouts, with a 95 % bootstrap interval resampling layouts.
-``--quick``: one test layout at 10.5 m/s and one Manhattan case, 3 episodes each (CI).
+``--split val`` flies the 44 layouts of the surrogate's validation split instead, so that a choice between
+surrogates (training seeds, losses) is made there and the test split only reports (the keys keep their
+``test_`` names; ``split`` says which). ``--quick``: one test layout at 10.5 m/s and one Manhattan case, 3 episodes each (CI).
 Writes ``results/validation.json`` and ``results/validation.png`` (episodes drawn over both fields).
 """
 
@@ -45,6 +48,7 @@ class ValidationConfig:
     episodes: int = 10                # per (test case, speed)
     manhattan_episodes: int = 25      # per Manhattan case
     seed: int = 11
+    split: str = "test"               # "test" (report) or "val" (choose)
     quick: bool = False
     n_boot: int = 2000
     surrogate_precision: str = "fp32"  # the same figures on every CPU
@@ -52,13 +56,15 @@ class ValidationConfig:
 
 
 def test_cases(cfg: ValidationConfig) -> list[tuple[Any, Layout]]:
-    """(Case, layout flown in the sim) for the test split; --quick: the first one."""
+    """(Case, layout flown in the sim) for ``cfg.split`` (test or val); --quick: the first one."""
     from wind_server.data.splits import assign_split
     from wind_server.data.store import load_all_cases
 
-    test = sorted((c for c in load_all_cases() if assign_split(c.layout_key) == "test"), key=lambda c: c.name)
+    if cfg.split not in ("test", "val"):
+        raise ValueError(f"validation: split {cfg.split!r} unknown; use test (to report) or val (to choose)")
+    test = sorted((c for c in load_all_cases() if assign_split(c.layout_key) == cfg.split), key=lambda c: c.name)
     if not test:
-        raise RuntimeError("validation: no test-split case in the data (data/wind_dataset_f16.npz); rebuild it: "
+        raise RuntimeError(f"validation: no {cfg.split}-split case in the data (data/wind_dataset_f16.npz); rebuild it: "
                            "python -m wind_server.data.store build")
     if cfg.quick:
         test = test[:1]
@@ -153,6 +159,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--manhattan-episodes", type=int, default=None, help="per Manhattan case (default 25; quick 3)")
     ap.add_argument("--speeds", default=None, help="comma list of inlet speeds m/s (default 3,10.5,18; quick 10.5)")
     ap.add_argument("--seed", type=int, default=ValidationConfig.seed)
+    ap.add_argument("--split", choices=("test", "val"), default=ValidationConfig.split,
+                    help="layouts flown: test (report) or the surrogate's val split (choose between models)")
     ap.add_argument("--out", default=str(ROOT / "results" / "validation.json"), help="JSON; the PNG goes beside it")
     a = ap.parse_args(argv)
     speeds = tuple(float(v) for v in a.speeds.split(",")) if a.speeds else ((10.5,) if a.quick else
@@ -161,7 +169,7 @@ def main(argv: list[str] | None = None) -> int:
                            episodes=a.episodes or (3 if a.quick else ValidationConfig.episodes),
                            manhattan_episodes=a.manhattan_episodes or (3 if a.quick else
                                                                        ValidationConfig.manhattan_episodes),
-                           seed=a.seed, quick=a.quick)
+                           seed=a.seed, split=a.split, quick=a.quick)
     try:
         return run(cfg, Path(a.out))
     except (FileNotFoundError, RuntimeError, ValueError) as e:
@@ -201,13 +209,15 @@ def run(cfg: ValidationConfig, out_path: Path) -> int:
     out["manhattan"] = {r["case"].removeprefix("manhattan_"): r for r in man_rows}
     out["manhattan_summary"] = summarize(man_res, cfg, bootstrap=False)
     out["cases"] = case_rows(test_items, test_fields, test_res)
+    out["split"] = cfg.split
     out["test_layouts"] = len({fc.group for fc, _ in test_items})
     out["episodes_per_field"] = len(test_items) * cfg.episodes
     out["config"] = asdict(cfg)
     out["policy_checkpoint_json"] = _sidecar(cfg.checkpoint)
     out["surrogate_checkpoint_json"] = _sidecar(cfg.surrogate_checkpoint)
     out["wall_s"] = time.monotonic() - t0
-    out["command"] = "python -m benchmarks.validation" + (" --quick" if cfg.quick else "")
+    out["command"] = "python -m benchmarks.validation" + (" --quick" if cfg.quick else "") + (
+        f" --split {cfg.split}" if cfg.split != "test" else "")
     _table(out)
     out_path.parent.mkdir(parents=True, exist_ok=True)
     tmp = out_path.with_suffix(".json.tmp")
@@ -244,7 +254,7 @@ def _table(out: dict[str, Any]) -> None:
         print(f"  manhattan {k:<8} policy {r['policy_success_cfd']:.3f} / {r['policy_success_surrogate']:.3f}, "
               f"planner {r['planner_success_cfd']:.3f} / {r['planner_success_surrogate']:.3f}, "
               f"surrogate rel L2 {r['surrogate_rel_l2']:.3f}")
-    print(f"test layouts {out['test_layouts']}, episodes per (pilot, field) {out['episodes_per_field']}, "
+    print(f"{out['split']} layouts {out['test_layouts']}, episodes per (pilot, field) {out['episodes_per_field']}, "
           f"{out['wall_s']:.0f} s")
 
 

@@ -33,7 +33,7 @@ FIGURES: dict[str, tuple[str, str]] = {
     "planner_success_gap": ("planner_success_surrogate", "planner_success_cfd"),
     "surrogate_rel_l2": ("surrogate_rel_l2", ""),
 }
-MUST_MATCH = ("seed", "episodes", "speeds_ms", "max_episode_s", "quick")  # what may differ: either checkpoint
+MUST_MATCH = ("seed", "episodes", "speeds_ms", "max_episode_s", "quick", "split")  # what may differ: either checkpoint
 
 
 def case_value(row: dict[str, Any], figure: str) -> float:

@@ -107,3 +107,13 @@ def test_paired_gap_groups_records_by_layout() -> None:
     assert lo <= point <= hi
     point, lo, hi = paired_gap(a, b, "collision", 0, 0)
     assert point == pytest.approx(-0.25) and np.isnan(lo) and np.isnan(hi)
+
+
+def test_split_val_flies_the_surrogates_validation_layouts_not_the_test_ones() -> None:
+    from benchmarks.validation import ValidationConfig, test_cases
+    from wind_server.data.splits import assign_split
+
+    val = test_cases(ValidationConfig(split="val"))
+    assert len(val) == 44 and {assign_split(c.layout_key) for c, _ in val} == {"val"}
+    with pytest.raises(ValueError, match="unknown"):
+        test_cases(ValidationConfig(split="train"))
