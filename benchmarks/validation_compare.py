@@ -54,7 +54,7 @@ def load_run(path: Path) -> dict[str, Any]:
 
 def check_pair(base: dict[str, Any], cand: dict[str, Any], label: str) -> list[str]:
     """Raises when the two runs are not the same flights; returns the config keys that differ (what is compared)."""
-    bc, cc = base["config"], cand["config"]
+    bc, cc = ({"split": "test", **r["config"]} for r in (base, cand))   # runs before --split flew the test split
     bad = [k for k in MUST_MATCH if k in bc and k in cc and bc[k] != cc[k]]
     if bad:
         raise ValueError(f"validation_compare: {label}: the runs differ in {bad} ({[bc[k] for k in bad]} vs "
