@@ -1,6 +1,7 @@
 """How the surrogate's error falls with the number of CFD training layouts (a learning curve).
 
     python -m benchmarks.wind_learning_curve [--sizes 24 48 96] [--epochs 30] [--quick]
+    python -m benchmarks.wind_learning_curve --recipe lowfi     # the v0.5/v0.6 class (issue 15 step 5)
 
 Trains the shipped recipe (``wind_server.surrogate.train`` defaults: GroupNorm U-Net, base 12, relative-L2
 loss, 8 symmetries, one-cycle AdamW) from scratch on nested random subsets of the training layouts (the split of
@@ -8,6 +9,11 @@ loss, 8 symmetries, one-cycle AdamW) from scratch on nested random subsets of th
 validation and test layouts under all 8 symmetries (velocity relative L2 over air cells; the validation best
 selects the epoch). A power law ``err = a * N**b`` fitted to the test errors gives the error expected at 300
 layouts (the data-set target) and the layouts that a 0.10 error would need if the trend held.
+
+``--recipe lowfi`` trains the class of surrogates v0.5 / v0.6 instead: the same network with fidelity heads, the
+139 steady districts of ``data/wind_steady_f16.npz`` x 8 symmetries beside each URANS subset (the same for
+every size: only the OpenFOAM URANS layouts vary, nested as before) and the strong-zone loss; its runs live in
+``runs/wind_learning_curve_lowfi/`` and its JSON is ``results/wind_learning_curve_lowfi.json``.
 
 The case list is loaded once, so CFD cases finished while it runs do not enter it. Resumable: each size's run
 lives in ``runs/wind_learning_curve/N<size>/`` and a finished one is not trained again. Writes
@@ -38,9 +44,18 @@ class CurveConfig:
     threads: int = 1
     chunk_minutes: float = 30.0
     runs_dir: str = "runs/wind_learning_curve"
+    recipe: str = "urans"             # "urans" (the URANS cases alone) or "lowfi" (RECIPES)
     quick: bool = False
     target_layouts: int = 300
     target_rel_l2: float = 0.10
+
+
+# recipe -> (TrainConfig overrides, ModelConfig overrides)
+RECIPES: dict[str, tuple[dict, dict]] = {
+    "urans": ({}, {}),
+    "lowfi": ({"pseudo": "data/wind_steady_f16.npz", "pseudo_symmetries": 8, "loss": "rel_l2_strong"},
+              {"fidelity_heads": True}),
+}
 
 
 def power_law(sizes: list[int], errors: list[float]) -> tuple[float, float]:
@@ -79,13 +94,15 @@ def run_size(n: int, cfg: CurveConfig, cases: list) -> dict:
 
     d = ROOT / cfg.runs_dir / f"N{n}"
     ckpt, state = d / "surrogate.pt", d / "state.pt"
+    t_over, m_over = RECIPES[cfg.recipe]
     tcfg = TrainConfig(epochs=cfg.epochs, seed=cfg.seed, threads=cfg.threads, chunk_minutes=cfg.chunk_minutes,
-                       train_layouts=n)
+                       train_layouts=n, **t_over)
     info_path = ckpt.with_suffix(".json")
     if info_path.is_file():
         old = json.loads(info_path.read_text())["train_config"]
         mine = asdict(tcfg)
-        diff = {k: (old.get(k), mine[k]) for k in ("epochs", "seed", "train_layouts") if old.get(k) != mine[k]}
+        diff = {k: (old.get(k), mine[k]) for k in ("epochs", "seed", "train_layouts", "pseudo", "loss")
+                if old.get(k, TrainConfig.__dataclass_fields__[k].default) != mine[k]}
         if diff:
             raise ValueError(f"{d} holds a run with other settings {diff} (saved, requested); delete the folder "
                              "or pass another --runs-dir")
@@ -93,7 +110,7 @@ def run_size(n: int, cfg: CurveConfig, cases: list) -> dict:
         done = info_path.is_file() and json.loads(info_path.read_text()).get("finished")
         if done:
             break
-        train(tcfg, ModelConfig(), state.is_file(), ckpt, state, cases=cases)
+        train(tcfg, ModelConfig(**m_over), state.is_file(), ckpt, state, cases=cases)
     info = json.loads(info_path.read_text())
     hist = info["history"]
     best = min(hist, key=lambda h: h["val_rel_l2"])
@@ -127,7 +144,7 @@ def plot(path: Path, rows: list[dict], a: float, b: float, cfg: CurveConfig) -> 
     ax.yaxis.set_minor_formatter(NullFormatter())
     ax.set_xlabel("CFD training layouts N")
     ax.set_ylabel("velocity relative L2")
-    ax.set_title(f"surrogate learning curve ({cfg.epochs} epochs each, from scratch)")
+    ax.set_title(f"surrogate learning curve, recipe {cfg.recipe} ({cfg.epochs} epochs each, from scratch)")
     ax.legend(fontsize=8)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
@@ -139,18 +156,22 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--sizes", type=int, nargs="+", default=list(CurveConfig.sizes))
     ap.add_argument("--epochs", type=int, default=CurveConfig.epochs)
     ap.add_argument("--threads", type=int, default=CurveConfig.threads)
-    ap.add_argument("--runs-dir", default=CurveConfig.runs_dir)
+    ap.add_argument("--runs-dir", default=None, help="default runs/wind_learning_curve[_lowfi]")
+    ap.add_argument("--recipe", choices=tuple(RECIPES), default=CurveConfig.recipe,
+                    help="urans: the URANS cases alone; lowfi: + fidelity heads, 139 steady districts, strong-zone loss")
     ap.add_argument("--quick", action="store_true",
                     help="a smoke run: sizes 2 4, 1 epoch, 4 test layouts, in runs/wind_learning_curve_quick/")
     ap.add_argument("--out", default=None, help="JSON path (default results/wind_learning_curve.json; with "
                                                 "--quick the quick run's folder); the PNG goes beside it")
     a = ap.parse_args(argv)
     sizes = (2, 4) if a.quick else tuple(sorted(set(a.sizes)))
-    runs_dir = a.runs_dir + "_quick" if a.quick and a.runs_dir == CurveConfig.runs_dir else a.runs_dir
+    suffix = "" if a.recipe == "urans" else f"_{a.recipe}"
+    runs_dir = a.runs_dir or CurveConfig.runs_dir + suffix + ("_quick" if a.quick else "")
     cfg = CurveConfig(sizes=sizes, epochs=1 if a.quick else a.epochs, threads=a.threads, runs_dir=runs_dir,
-                      quick=a.quick)
+                      recipe=a.recipe, quick=a.quick)
     if a.out is None:
-        a.out = str(ROOT / (f"{runs_dir}/wind_learning_curve.json" if a.quick else "results/wind_learning_curve.json"))
+        a.out = str(ROOT / (f"{runs_dir}/wind_learning_curve.json" if a.quick else
+                            f"results/wind_learning_curve{suffix}.json"))
     if any(s < 1 for s in cfg.sizes) or cfg.epochs < 1:
         ap.error(f"--sizes must be >= 1 and --epochs >= 1, got {list(cfg.sizes)}, {cfg.epochs}")
 

@@ -40,3 +40,20 @@ def test_subsets_are_nested_and_seeded() -> None:
     assert [c.name for c in subset_layouts(cases, 3, seed=0)] == [c.name for c in small]
     with pytest.raises(ValueError, match="1..10"):
         subset_layouts(cases, 11, seed=0)
+
+
+def test_recipes_name_real_config_fields_and_data() -> None:
+    from dataclasses import fields
+    from pathlib import Path
+
+    from benchmarks.wind_learning_curve import RECIPES
+    from wind_server.surrogate.model import ModelConfig
+    from wind_server.surrogate.train import TrainConfig
+
+    root = Path(__file__).resolve().parents[2]
+    for name, (t_over, m_over) in RECIPES.items():
+        TrainConfig(**t_over)
+        ModelConfig(**m_over)
+        assert set(t_over) <= {f.name for f in fields(TrainConfig)}, name
+        if t_over.get("pseudo"):
+            assert (root / t_over["pseudo"]).is_file(), t_over["pseudo"]
