@@ -58,7 +58,7 @@ def check_pair(base: dict[str, Any], cand: dict[str, Any], label: str) -> list[s
     bad = [k for k in MUST_MATCH if k in bc and k in cc and bc[k] != cc[k]]
     if bad:
         raise ValueError(f"validation_compare: {label}: the runs differ in {bad} ({[bc[k] for k in bad]} vs "
-                         f"{[cc[k] for k in bad]}); pair runs of the same seed, episodes and speeds")
+                         f"{[cc[k] for k in bad]}); pair runs of the same seed, episodes, speeds and split")
     if [r["case"] for r in base["cases"]] != [r["case"] for r in cand["cases"]]:
         raise ValueError(f"validation_compare: {label}: the runs flew different test cases; re-run both on the "
                          "same data")
