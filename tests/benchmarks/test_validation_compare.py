@@ -37,11 +37,12 @@ def test_hand_computed_difference_and_a_constant_shift_has_a_zero_width_interval
 
 
 def test_pooled_seeds_weight_cases_by_their_episodes() -> None:
-    # seed 11, 10 episodes a case: layout A -0.2; seed 12, 5 episodes: layout A +0.1 -> (10*-0.2 + 5*0.1)/15 = -0.1
+    # seed 11, 10 episodes a case: layout A changes by -0.2; seed 12, 5 episodes: A by +0.1; B by 0 in both (15
+    # episodes): (10 * -0.2 + 5 * 0.1 + 15 * 0) / 30 = -0.05
     pairs = [(_run({"A": [0.2], "B": [0.0]}, 10), _run({"A": [0.0], "B": [0.0]}, 10)),
              (_run({"A": [0.0], "B": [0.0]}, 5, 12), _run({"A": [0.1], "B": [0.0]}, 5, 12))]
     d = compare(pairs, n_boot=100)["figures"]["success_gap"]["candidate_minus_baseline"]
-    assert d == pytest.approx((10 * -0.2 + 5 * 0.1) / 30)   # B's 15 episodes of 0 count too
+    assert d == pytest.approx(-0.05)
 
 
 def test_refuses_runs_that_are_not_the_same_flights(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:

@@ -43,7 +43,6 @@ def test_subsets_are_nested_and_seeded() -> None:
 
 
 def test_recipes_name_real_config_fields_and_data() -> None:
-    from dataclasses import fields
     from pathlib import Path
 
     from benchmarks.wind_learning_curve import RECIPES
@@ -51,9 +50,8 @@ def test_recipes_name_real_config_fields_and_data() -> None:
     from wind_server.surrogate.train import TrainConfig
 
     root = Path(__file__).resolve().parents[2]
-    for name, (t_over, m_over) in RECIPES.items():
-        TrainConfig(**t_over)
+    for t_over, m_over in RECIPES.values():
+        TrainConfig(**t_over)          # an unknown field raises TypeError
         ModelConfig(**m_over)
-        assert set(t_over) <= {f.name for f in fields(TrainConfig)}, name
         if t_over.get("pseudo"):
             assert (root / t_over["pseudo"]).is_file(), t_over["pseudo"]
