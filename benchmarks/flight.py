@@ -61,10 +61,11 @@ def _layout_files(cases: list[FlightCase], folder: Path) -> list[str]:
 
 def fly_cases(pilot: str, cases: list[FlightCase], fields: list[WindField], episodes_per_case: int, seed: int,
               checkpoint: str = "checkpoints/policy.pt", max_episode_s: float | None = None,
-              plot_envs: set[int] | None = None, desc: str = "fly") -> FlightResult:
+              plot_envs: set[int] | None = None, desc: str = "fly", escape: bool = False) -> FlightResult:
     """Fly ``pilot`` ("policy": the checkpoint's actor with its safety filter setting and the perception it was
     trained with; "expert": the privileged planner, no filter) ``episodes_per_case`` times through each case, in its field (``fields[k]`` for
-    ``cases[k]``, m/s). Deterministic actions; no retries (a timeout is a failure)."""
+    ``cases[k]``, m/s). Deterministic actions; no retries (a timeout is a failure). ``escape``: the policy flies
+    with the stuck recovery on (trainer/escape.py; inside its filter)."""
     from sim_server.wind import PerEnvFieldWind
     from trainer.curriculum import PhaseTask
     from trainer.envs import make_env, make_sim_config, sim_task
@@ -99,7 +100,7 @@ def fly_cases(pilot: str, cases: list[FlightCase], fields: list[WindField], epis
                 actor: Any = ExpertPilot(env)
             else:
                 actor, cfg = load_actor(checkpoint, env.get_observations())
-            shield = shield_config("config", cfg)
+            shield = shield_config("config", cfg, "on" if escape and pilot == "policy" else "config")
             if shield.enabled:
                 env = ShieldedEnv(env, shield)
             max_steps = 3 * int(env.max_episode_length) + 10

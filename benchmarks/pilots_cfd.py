@@ -3,6 +3,8 @@ cases (layouts never trained on, each in its own OpenFOAM time-mean at its own d
 
     python -m benchmarks.pilots_cfd --pilot shipped=checkpoints/policy.pt --pilot cfd=runs/cfd_finetune/cfd/latest.pt
            [--episodes 10] [--speeds 3,10.5,18] [--manhattan-episodes 25] [--out results/pilots_cfd.json]
+    python -m benchmarks.pilots_cfd --pilot shipped=checkpoints/policy.pt --pilot escape=checkpoints/policy.pt \
+           --escape escape          # the same policy with the stuck recovery (trainer/escape.py) beside it
 
 The cases and seeds are ``benchmarks.validation``'s (so ``policy_success_cfd`` there is the first pilot's
 ``success_cfd`` here when it is the shipped policy). Per pilot: success / collisions / time-outs in OpenFOAM wind,
@@ -30,6 +32,7 @@ from benchmarks.validation import ROOT, ValidationConfig, manhattan_cases, test_
 @dataclass(frozen=True)
 class PilotsConfig:
     pilots: tuple[tuple[str, str], ...] = (("shipped", "checkpoints/policy.pt"),)   # (name, checkpoint); first = baseline
+    escape_pilots: tuple[str, ...] = ()   # names of the pilots flown with the stuck recovery (trainer/escape.py)
     speeds_ms: tuple[float, ...] = (3.0, 10.5, 18.0)
     episodes: int = 10
     manhattan_episodes: int = 25
@@ -81,13 +84,14 @@ def run(cfg: PilotsConfig, out_path: Path) -> dict[str, Any]:
         [r for r in planner_man.records if r["case"] == fc.name])["success_rate"] for fc in man_cases}
     base: list[dict[str, Any]] | None = None
     for name, ckpt in cfg.pilots:
-        res = fly_cases("policy", cases, fields, cfg.episodes, cfg.seed, ckpt, desc=f"{name} in cfd")
+        esc = name in cfg.escape_pilots
+        res = fly_cases("policy", cases, fields, cfg.episodes, cfg.seed, ckpt, desc=f"{name} in cfd", escape=esc)
         if not (np.array_equal(res.starts_m, planner.starts_m) and np.array_equal(res.targets_m, planner.targets_m)):
             raise RuntimeError(f"pilots_cfd: {name}'s start/target pairs differ from the planner's; not paired")
         man_res = fly_cases("policy", man_cases, man_fields, cfg.manhattan_episodes, cfg.seed, ckpt,
-                            desc=f"{name} manhattan")
+                            desc=f"{name} manhattan", escape=esc)
         s = pilot_summary(res.records, planner.records, cfg.speeds_ms)
-        s["checkpoint"] = ckpt
+        s["checkpoint"], s["escape"] = ckpt, esc
         s["manhattan"] = {fc.name.removeprefix("manhattan_"): rates(
             [r for r in man_res.records if r["case"] == fc.name])["success_rate"] for fc in man_cases}
         if base is None:
@@ -102,7 +106,8 @@ def run(cfg: PilotsConfig, out_path: Path) -> dict[str, Any]:
     out.update({"baseline": cfg.pilots[0][0], "test_layouts": len({fc.group for fc in cases}),
                 "episodes_per_pilot": len(cases) * cfg.episodes, "config": asdict(cfg),
                 "wall_s": time.monotonic() - t0,
-                "command": "python -m benchmarks.pilots_cfd " + " ".join(f"--pilot {n}={c}" for n, c in cfg.pilots)})
+                "command": "python -m benchmarks.pilots_cfd " + " ".join(f"--pilot {n}={c}" for n, c in cfg.pilots)
+                + "".join(f" --escape {n}" for n in cfg.escape_pilots)})
     out_path.parent.mkdir(parents=True, exist_ok=True)
     tmp = out_path.with_suffix(".json.tmp")
     tmp.write_text(json.dumps(json_safe(out), indent=1))
@@ -158,6 +163,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--episodes", type=int, default=None, help="per (test layout, speed) (default 10; quick 2)")
     ap.add_argument("--manhattan-episodes", type=int, default=None, help="per Manhattan case (default 25; quick 2)")
     ap.add_argument("--speeds", default=None, help="comma list, m/s (default 3,10.5,18; quick 10.5)")
+    ap.add_argument("--escape", action="append", default=[], metavar="NAME",
+                    help="fly pilot NAME with the stuck recovery (trainer/escape.py) on (repeat for several)")
     ap.add_argument("--quick", action="store_true", help="one test layout, one Manhattan case (CI)")
     ap.add_argument("--out", default=str(ROOT / "results" / "pilots_cfd.json"))
     a = ap.parse_args(argv)
@@ -174,9 +181,13 @@ def main(argv: list[str] | None = None) -> int:
     if len({n for n, _ in pilots}) != len(pilots):
         print("error: --pilot names must differ", file=sys.stderr)
         return 2
+    unknown = sorted(set(a.escape) - {n for n, _ in pilots})
+    if unknown:
+        print(f"error: --escape {unknown}: no --pilot of that name", file=sys.stderr)
+        return 2
     speeds = tuple(float(v) for v in a.speeds.split(",")) if a.speeds else ((10.5,) if a.quick else
                                                                             PilotsConfig.speeds_ms)
-    cfg = PilotsConfig(pilots=tuple(pilots), speeds_ms=speeds,
+    cfg = PilotsConfig(pilots=tuple(pilots), escape_pilots=tuple(a.escape), speeds_ms=speeds,
                        episodes=a.episodes or (2 if a.quick else PilotsConfig.episodes),
                        manhattan_episodes=a.manhattan_episodes or (2 if a.quick else PilotsConfig.manhattan_episodes),
                        quick=a.quick)

@@ -61,6 +61,9 @@ def build_parser() -> argparse.ArgumentParser:
                     help="expert: fly the privileged planning pilot (trainer/expert.py) as a reference instead")
     ap.add_argument("--shield", choices=("config", "on", "off"), default="config",
                     help="the safety filter (trainer/shield.py): as the checkpoint's config says, or forced on/off")
+    ap.add_argument("--escape", choices=("config", "on", "off"), default="config",
+                    help="the stuck recovery on top of the pilot (trainer/escape.py; needs the filter): as the "
+                         "checkpoint's config says (off unless trained with it), or forced on/off")
     ap.add_argument("--stochastic", action="store_true",
                     help="sample actions from the policy's Gaussian (seeded by --seed) instead of flying its mean")
     ap.add_argument("--max-episode-s", type=float, default=None, help="time limit in s (default: the training one)")

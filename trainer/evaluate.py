@@ -105,12 +105,17 @@ class ExpertPilot:
         pass
 
 
-def shield_config(choice: str, cfg: TrainConfig | None) -> ShieldConfig:
-    """``--shield``: 'config' = the checkpoint's (off for the expert pilot), 'on' / 'off' force it."""
+def shield_config(choice: str, cfg: TrainConfig | None, escape: str = "config") -> ShieldConfig:
+    """``--shield``: 'config' = the checkpoint's (off for the expert pilot), 'on' / 'off' force it; ``--escape``
+    the same for the stuck recovery (trainer/escape.py), which flies inside the filter's wrapper only."""
     base = cfg.shield if cfg is not None else ShieldConfig(enabled=False)
-    if choice == "config":
-        return base
-    return dataclasses.replace(base, enabled=choice == "on")
+    if choice != "config":
+        base = dataclasses.replace(base, enabled=choice == "on")
+    if escape != "config":
+        base = dataclasses.replace(base, escape=escape == "on")
+    if base.escape and not base.enabled:
+        raise ValueError("--escape on needs the safety filter (its wrapper flies the recovery): use --shield on")
+    return base
 
 
 def run_mode(actor: Pilot, env: DistrictVecEnv | ShieldedEnv, n_episodes: int, plot_budget: int, max_steps: int,
@@ -264,7 +269,7 @@ def evaluate(args: argparse.Namespace) -> dict[str, Any]:
                     actor = ExpertPilot(env)
                 else:
                     actor, cfg = load_actor(args.checkpoint, env.get_observations())
-                shield = shield_config(args.shield, cfg)
+                shield = shield_config(args.shield, cfg, args.escape)
                 if shield.enabled:
                     env = ShieldedEnv(env, shield)
                 max_steps = (n_ep // n_env + 2) * int(env.max_episode_length) + 10
@@ -310,7 +315,7 @@ def evaluate(args: argparse.Namespace) -> dict[str, Any]:
     save_json_atomic(out / "eval.json", {
         **summary, "by_wind_mode": by_mode, "by_inlet_speed": by_speed, "args": vars(args), "wall_s": time.monotonic() - t0,
         "train_config": cfg.to_json_dict() if cfg else None,
-        "shield": dataclasses.asdict(shield_config(args.shield, cfg)), "episodes_detail": records})
+        "shield": dataclasses.asdict(shield_config(args.shield, cfg, args.escape)), "episodes_detail": records})
     return summary
 
 

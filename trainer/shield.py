@@ -31,6 +31,7 @@ import torch
 
 from sim_server.observation import BOX_SCALE_M, BOX_SLICE, DISTRICT_KEY, DRIFT_SLICE, N_BOX, POS_SLICE
 from trainer.config import ShieldConfig
+from trainer.escape import StuckEscape
 
 POS_START, DRIFT_START = POS_SLICE.start, DRIFT_SLICE.start
 N_BOXES, N_VERTICES = N_BOX, 8
@@ -150,6 +151,12 @@ class ShieldedEnv:
         self.shield_cfg = cfg
         self.top_airspeed_ms = float(env.cfg.drone.top_airspeed_ms)
         self.memory = FootprintMemory(env.num_envs, cfg.memory_steps, cfg.memory_keep)
+        self.escape: StuckEscape | None = None
+        if cfg.escape:
+            self.escape = StuckEscape(env.num_envs, env.cfg.control_hz, window_s=cfg.escape_window_s,
+                                      min_progress_m=cfg.escape_progress_m, detour_s=cfg.escape_detour_s,
+                                      terminal_m=cfg.escape_terminal_m, top_airspeed_ms=self.top_airspeed_ms,
+                                      max_climb_ms=float(env.cfg.drone.max_climb_ms))
         self._keep(env.get_observations())
 
     def __getattr__(self, name: str) -> Any:
@@ -165,7 +172,10 @@ class ShieldedEnv:
 
     def set_task(self, task: Any) -> Any:
         out = self._env.set_task(task)      # resets the envs: forget, and refresh the observation
-        self.memory.clear(torch.arange(self.memory.ok.shape[0]))
+        every = torch.arange(self.memory.ok.shape[0])
+        self.memory.clear(every)
+        if self.escape is not None:
+            self.escape.clear(every)
         self.get_observations()
         return out
 
@@ -173,10 +183,14 @@ class ShieldedEnv:
         cfg = self.shield_cfg
         self.memory.add(self._last, self._side)
         rects, ok = self.memory.nearest(self._last, self._side)
+        if self.escape is not None:
+            actions = self.escape(self._last, actions, self._side)
         out = self._env.step(shield_actions(self._last, actions, cfg, district_m=self._side,
                                             top_airspeed_ms=self.top_airspeed_ms, rects_w=rects, rects_ok=ok))
         self._keep(out[0])
         done = torch.nonzero(out[2] > 0).reshape(-1)
         if done.numel():
             self.memory.clear(done)
+            if self.escape is not None:
+                self.escape.clear(done)
         return out

@@ -34,6 +34,7 @@ def test_the_feasible_share_counts_only_the_planners_wins() -> None:
     (["--pilot", "nocheckpoint"], "NAME=CHECKPOINT"),
     (["--pilot", "a=/nonexistent.pt"], "no checkpoint"),
     (["--pilot", "a=checkpoints/policy.pt", "--pilot", "a=checkpoints/policy.pt"], "must differ"),
+    (["--pilot", "a=checkpoints/policy.pt", "--escape", "b"], "no --pilot of that name"),
 ])
 def test_bad_pilots_are_refused(argv: list[str], msg: str, capsys: pytest.CaptureFixture[str]) -> None:
     assert main(argv) == 2
@@ -50,4 +51,5 @@ def test_quick_run_pairs_two_pilots_with_the_planner(tmp_path: Path) -> None:
     assert set(d["pilots"]) == {"a", "b"} and d["baseline"] == "a"
     assert d["pilots"]["b"]["success_gap_vs_baseline"] == 0.0          # the same policy, the same episodes
     assert d["pilots"]["a"]["success_cfd"] == d["pilots"]["b"]["success_cfd"]
+    assert d["pilots"]["a"]["escape"] is False
     assert 0.0 <= d["planner"]["success_cfd"] <= 1.0 and out.with_suffix(".png").is_file()

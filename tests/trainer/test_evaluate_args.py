@@ -114,3 +114,15 @@ def test_checkpoint_that_runs_code_is_refused(tmp_path: Path) -> None:
     with pytest.raises(ValueError, match="refused"):
         load_actor(ck, obs=None)
     assert not marker.exists()
+
+
+def test_escape_needs_the_filter() -> None:
+    from trainer.config import TrainConfig
+    from trainer.evaluate import shield_config
+
+    cfg = TrainConfig()                                   # filter on, stuck recovery off
+    assert shield_config("config", cfg).escape is False
+    on = shield_config("config", cfg, "on")
+    assert on.escape and on.enabled and on.escape_terminal_m == 50.0
+    with pytest.raises(ValueError, match="needs the safety filter"):
+        shield_config("off", cfg, "on")

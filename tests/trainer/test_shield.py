@@ -114,3 +114,30 @@ def test_straight_pilot_stops_colliding_with_the_filter() -> None:
     bare, safe = _fly_straight(None), _fly_straight(ON)
     assert bare.count("collision") >= 3, bare
     assert safe.count("collision") == 0, safe
+
+
+def test_stuck_recovery_flies_a_hovering_pilot_home() -> None:
+    """A pilot that only hovers (zero commands) never arrives; with the stuck recovery's terminal approach
+    reaching the whole district (trainer/escape.py) the filtered straight flight takes over after the 10 s window."""
+    from trainer.curriculum import PhaseTask
+    from trainer.envs import make_env, make_sim_config
+
+    outcomes = {}
+    for escape in (False, True):
+        cfg = ShieldConfig(enabled=True, escape=escape, escape_detour_s=0.0, escape_terminal_m=2000.0)
+        env = make_env(make_sim_config(4, 5, PhaseTask("none", False, False, (1.3, 20.0)), "none",
+                                       layout_seed0=10 ** 9 + 500, n_layouts=4), shield=cfg)
+        first: list[str | None] = [None] * 4
+        try:
+            for _ in range(905):                     # the 180 s limit is 900 steps
+                _, _, dones, extras = env.step(torch.zeros(4, 3))
+                for j, i in enumerate(np.nonzero(dones.numpy() > 0)[0]):
+                    if first[i] is None:
+                        log = extras["log"]
+                        first[i] = next(k for k in ("success", "collision", "timeout", "out_of_bounds")
+                                        if log[f"Metrics/{k}_rate"][j] > 0.5)
+        finally:
+            env.close()
+        outcomes[escape] = first
+    assert outcomes[False] == ["timeout"] * 4
+    assert outcomes[True].count("success") >= 2 and "collision" not in outcomes[True]
