@@ -37,6 +37,7 @@ class PilotsConfig:
     episodes: int = 10
     manhattan_episodes: int = 25
     seed: int = 11                    # benchmarks.validation's
+    split: str = "test"               # "test" (report) or "val" (the surrogate's validation layouts: to choose)
     n_boot: int = 2000
     quick: bool = False
 
@@ -67,7 +68,8 @@ def run(cfg: PilotsConfig, out_path: Path) -> dict[str, Any]:
 
     torch.set_num_threads(1)
     t0 = time.monotonic()
-    vcfg = ValidationConfig(speeds_ms=cfg.speeds_ms, episodes=cfg.episodes, seed=cfg.seed, quick=cfg.quick)
+    vcfg = ValidationConfig(speeds_ms=cfg.speeds_ms, episodes=cfg.episodes, seed=cfg.seed, quick=cfg.quick,
+                            split=cfg.split)
     items = [(FlightCase(f"{c.name}@{s:g}", c.name, lay, c.wind.angle_deg, s), c)
              for c, lay in test_cases(vcfg) for s in cfg.speeds_ms]
     man = [(FlightCase(f"manhattan_{c.name}", "manhattan", lay, c.wind.angle_deg, c.wind.speed_ms), c)
@@ -103,11 +105,11 @@ def run(cfg: PilotsConfig, out_path: Path) -> dict[str, Any]:
                                        feasible_records(base, planner.records), "success", cfg.n_boot, cfg.seed)
             s["feasible_gap_vs_baseline"], s["feasible_gap_vs_baseline_ci95"] = fpt, [flo, fhi]
         out["pilots"][name] = s
-    out.update({"baseline": cfg.pilots[0][0], "test_layouts": len({fc.group for fc in cases}),
+    out.update({"baseline": cfg.pilots[0][0], "split": cfg.split, "test_layouts": len({fc.group for fc in cases}),
                 "episodes_per_pilot": len(cases) * cfg.episodes, "config": asdict(cfg),
                 "wall_s": time.monotonic() - t0,
                 "command": "python -m benchmarks.pilots_cfd " + " ".join(f"--pilot {n}={c}" for n, c in cfg.pilots)
-                + "".join(f" --escape {n}" for n in cfg.escape_pilots)})
+                + "".join(f" --escape {n}" for n in cfg.escape_pilots) + f" --split {cfg.split}"})
     out_path.parent.mkdir(parents=True, exist_ok=True)
     tmp = out_path.with_suffix(".json.tmp")
     tmp.write_text(json.dumps(json_safe(out), indent=1))
@@ -165,6 +167,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--speeds", default=None, help="comma list, m/s (default 3,10.5,18; quick 10.5)")
     ap.add_argument("--escape", action="append", default=[], metavar="NAME",
                     help="fly pilot NAME with the stuck recovery (trainer/escape.py) on (repeat for several)")
+    ap.add_argument("--split", choices=("test", "val"), default=PilotsConfig.split,
+                    help="test: the layouts to report on; val: the surrogate's validation layouts, to choose settings")
     ap.add_argument("--quick", action="store_true", help="one test layout, one Manhattan case (CI)")
     ap.add_argument("--out", default=str(ROOT / "results" / "pilots_cfd.json"))
     a = ap.parse_args(argv)
@@ -190,7 +194,7 @@ def main(argv: list[str] | None = None) -> int:
     cfg = PilotsConfig(pilots=tuple(pilots), escape_pilots=tuple(a.escape), speeds_ms=speeds,
                        episodes=a.episodes or (2 if a.quick else PilotsConfig.episodes),
                        manhattan_episodes=a.manhattan_episodes or (2 if a.quick else PilotsConfig.manhattan_episodes),
-                       quick=a.quick)
+                       split=a.split, quick=a.quick)
     try:
         out = run(cfg, Path(a.out))
     except (FileNotFoundError, RuntimeError, ValueError) as e:

@@ -12,8 +12,12 @@ closing on its target:
   - within ``terminal_m`` of the target: fly straight at it for the rest of the episode (ground velocity
     ``offset / 2 s`` capped at the top airspeed, the observed wind drift subtracted, climb ``dz / 2 s``);
   - else a **detour**: full airspeed perpendicular to the target direction for ``detour_s`` (x 1.5 for each
-    further detour of the episode, sides alternating, the first to the side the wind already pushes towards), the
-    policy's own climb command kept; then the policy flies again and the window restarts.
+    further detour of the episode, sides alternating, the first towards the district's centre, away from the
+    edges), the policy's own climb command kept; then the policy flies again and the window restarts.
+
+Settings (``ShieldConfig.escape_*``: window 10 s, 5 m, detours of 8 s, terminal approach within 50 m) were fixed
+before any measurement; the first-side rule was chosen on the surrogate's validation layouts in OpenFOAM wind
+(towards the centre +0.039 success, with the wind +0.035, the terminal approach alone +0.016; docs/TRAINING.md).
 
 The safety filter (trainer/shield.py) filters the result as it filters the policy's commands, so the rule never
 drives into a wall. State per env, shaped ``(num_envs, ...)``; ``clear(env_ids)`` at each episode's end.
@@ -23,7 +27,7 @@ from __future__ import annotations
 
 import torch
 
-from sim_server.observation import DRIFT_SLICE, TARGET_SLICE
+from sim_server.observation import DRIFT_SLICE, POS_SLICE, TARGET_SLICE
 
 POLICY, DETOUR, TERMINAL = 0, 1, 2
 
@@ -100,8 +104,8 @@ class StuckEscape:
         u = u / u.norm(dim=-1, keepdim=True).clamp_min(1e-6)
         left = torch.stack([-u[:, 1], u[:, 0]], dim=-1)                     # the target direction turned +90 deg
         first = self.side[mask] == 0
-        drift = raw[mask][:, DRIFT_SLICE][:, :2]
-        push = torch.where((drift * left).sum(dim=-1) >= 0, 1.0, -1.0)
+        inward = 0.5 - raw[mask][:, POS_SLICE][:, :2]                       # towards the district centre (/ L)
+        push = torch.where((inward * left).sum(dim=-1) >= 0, 1.0, -1.0)
         side = torch.where(first, push, -self.side[mask])
         self.side[mask] = side
         self.dir[mask] = left * side.unsqueeze(-1)

@@ -51,11 +51,11 @@ def test_stuck_near_target_flies_straight_at_it() -> None:
 
 
 def test_detours_alternate_sides_and_grow() -> None:
-    """Target 300 m east, stuck; the drift pushes north, so the first detour goes north (+y, the target
-    direction turned +90 deg) for 2 steps, then the policy flies again; on the 4th step of a fresh window (more
+    """Target 300 m east, stuck; the drone is at the district's SW corner, so the first detour goes towards the
+    centre: north (+y, the target direction turned +90 deg), even with the drift pushing south, for 2 steps, then the policy flies again; on the 4th step of a fresh window (more
     than 3 steps of policy flight without progress) the second detour goes south for ceil(2 x 1.5) = 3 steps."""
     esc, policy = _escape(detour_s=2.0), torch.tensor([[0.5, 0.0, 0.25]])
-    raw = _obs([[300.0, 0.0, 0.0]], [[0.0, 1.0]])
+    raw = _obs([[300.0, 0.0, 0.0]], [[0.0, -1.0]])
     xy = [tuple(round(v, 6) for v in esc(raw, policy, _side())[0, :2].tolist()) for _ in range(14)]
     north, south, pol = (0.0, 1.0), (0.0, -1.0), (0.5, 0.0)
     assert xy == [pol] * 3 + [north, north] + [pol] * 3 + [south] * 3 + [pol] * 3
@@ -79,3 +79,15 @@ def test_bad_settings_are_refused() -> None:
     with pytest.raises(ValueError, match="window_s"):
         StuckEscape(1, 5.0, window_s=0.0, min_progress_m=5.0, detour_s=1.0, terminal_m=50.0, top_airspeed_ms=TOP,
                     max_climb_ms=CLIMB)
+
+
+def test_first_detour_turns_away_from_the_near_edge() -> None:
+    """The same stuck drone near the NE corner (x = y = 0.9 L): the centre lies south-west, so the first detour
+    goes south (the target direction, east, turned -90 deg)."""
+    from sim_server.observation import POS_SLICE
+
+    esc, policy = _escape(detour_s=2.0), torch.zeros(1, 3)
+    raw = _obs([[300.0, 0.0, 0.0]])
+    raw[:, POS_SLICE.start:POS_SLICE.start + 2] = 0.9
+    outs = [esc(raw, policy, _side()) for _ in range(4)]
+    assert outs[3][0, :2].tolist() == [0.0, -1.0]
