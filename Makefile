@@ -50,8 +50,9 @@ bench: setup  ## every benchmark in full (tens of minutes); results/NAME.json
 bench-quick: setup  ## every benchmark in its --quick form (< 1 min each); results/quick/NAME.json
 	for b in $(BENCHES); do $(PY) -m benchmarks.$$b --quick --out results/quick/$$b.json || exit 1; done
 
-eval: setup  ## evaluate the shipped policy (checkpoints/policy.pt); plots and JSON in results/eval
+eval: setup  ## evaluate the shipped policy alone (results/eval) and with the stuck recovery (results/eval_escape)
 	$(PY) -m trainer.evaluate --checkpoint checkpoints/policy.pt $(EVAL_ARGS)
+	$(PY) -m trainer.evaluate --checkpoint checkpoints/policy.pt --episodes 200 --seed 7 --wind surrogate --escape on --plots 4 --out results/eval_escape
 	$(PY) -m trainer.plots --logdir checkpoints/policy_train_log.jsonl --out results/eval/learning_curve.png
 
 clean-run:  ## remove pid files and logs of local services

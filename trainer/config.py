@@ -188,6 +188,10 @@ class TrainConfig:
             raise ValueError(f"snapshot_iterations must be >= 1, got {self.snapshot_iterations}")
         if not 1 <= self.curriculum.start_phase <= 4:
             raise ValueError(f"curriculum.start_phase must be 1..4, got {self.curriculum.start_phase}")
+        if self.shield.escape:
+            raise ValueError("shield.escape: the stuck recovery (trainer/escape.py) replaces the policy's commands, "
+                             "which PPO's stored log-probabilities would not match; it is an evaluation-time layer "
+                             "(trainer.evaluate --escape on), not a training setting")
 
     # ---- rsl-rl boundary -------------------------------------------------------------------------------------
     def to_rsl(self) -> dict[str, Any]:

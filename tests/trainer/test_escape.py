@@ -91,3 +91,10 @@ def test_first_detour_turns_away_from_the_near_edge() -> None:
     raw[:, POS_SLICE.start:POS_SLICE.start + 2] = 0.9
     outs = [esc(raw, policy, _side()) for _ in range(4)]
     assert outs[3][0, :2].tolist() == [0.0, -1.0]
+
+
+def test_training_refuses_the_recovery() -> None:
+    from trainer.config import ShieldConfig, TrainConfig
+
+    with pytest.raises(ValueError, match="evaluation-time layer"):
+        TrainConfig(shield=ShieldConfig(escape=True))
