@@ -38,8 +38,9 @@ class StuckEscape:
     def __init__(self, num_envs: int, control_hz: float, *, window_s: float, min_progress_m: float,
                  detour_s: float, terminal_m: float, top_airspeed_ms: float, max_climb_ms: float) -> None:
         if window_s <= 0 or detour_s < 0 or control_hz <= 0 or top_airspeed_ms <= 0 or max_climb_ms <= 0:
-            raise ValueError(f"StuckEscape: window_s, detour_s, control_hz and the drone's speeds must be > 0 (detour_s >= 0); got "
-                             f"{window_s}, {detour_s}, {control_hz}, {top_airspeed_ms}, {max_climb_ms}")
+            raise ValueError(f"StuckEscape: need window_s, control_hz and the drone's speeds > 0 and detour_s >= 0; "
+                             f"got window_s={window_s}, detour_s={detour_s}, control_hz={control_hz}, "
+                             f"top_airspeed_ms={top_airspeed_ms}, max_climb_ms={max_climb_ms}")
         self.window = max(1, int(round(window_s * control_hz)))
         self.detour_steps = int(round(detour_s * control_hz))     # 0: no detours, only the terminal approach
         self.min_progress_m, self.terminal_m = float(min_progress_m), float(terminal_m)
