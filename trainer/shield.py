@@ -144,7 +144,8 @@ class FootprintMemory:
 class ShieldedEnv:
     """The vectorised env with :func:`shield_actions` between the learner and the simulator; every other
     attribute is the wrapped env's. Keeps the last raw observation and a :class:`FootprintMemory` of the
-    footprints perceived in the last ``ShieldConfig.memory_steps`` steps of each episode."""
+    footprints perceived in the last ``ShieldConfig.memory_steps`` steps of each episode. With
+    ``ShieldConfig.escape`` the stuck recovery (trainer/escape.py, evaluation only) edits the commands first."""
 
     def __init__(self, env: Any, cfg: ShieldConfig) -> None:
         self._env = env
