@@ -61,11 +61,13 @@ def _layout_files(cases: list[FlightCase], folder: Path) -> list[str]:
 
 def fly_cases(pilot: str, cases: list[FlightCase], fields: list[WindField], episodes_per_case: int, seed: int,
               checkpoint: str = "checkpoints/policy.pt", max_episode_s: float | None = None,
-              plot_envs: set[int] | None = None, desc: str = "fly", escape: bool = False) -> FlightResult:
+              plot_envs: set[int] | None = None, desc: str = "fly",
+              escape: bool | dict[str, float] = False) -> FlightResult:
     """Fly ``pilot`` ("policy": the checkpoint's actor with its safety filter setting and the perception it was
     trained with; "expert": the privileged planner, no filter) ``episodes_per_case`` times through each case, in its field (``fields[k]`` for
     ``cases[k]``, m/s). Deterministic actions; no retries (a timeout is a failure). ``escape``: the policy flies
-    with the stuck recovery on (trainer/escape.py; inside its filter)."""
+    with the stuck recovery on (trainer/escape.py; inside its filter); a dict turns it on with these
+    ``ShieldConfig.escape_<key>`` settings (``{"detour_s": 6.0}``), :func:`escape_settings` checks the keys."""
     from sim_server.wind import PerEnvFieldWind
     from trainer.curriculum import PhaseTask
     from trainer.envs import make_env, make_sim_config, sim_task
@@ -100,7 +102,9 @@ def fly_cases(pilot: str, cases: list[FlightCase], fields: list[WindField], epis
                 actor: Any = ExpertPilot(env)
             else:
                 actor, cfg = load_actor(checkpoint, env.get_observations())
-            shield = shield_config("config", cfg, "on" if escape and pilot == "policy" else "config")
+            shield = shield_config("config", cfg, "on" if escape is not False and pilot == "policy" else "config")
+            if isinstance(escape, dict) and pilot == "policy":
+                shield = dataclasses.replace(shield, **escape_settings(escape))
             if shield.enabled:
                 env = ShieldedEnv(env, shield)
             max_steps = 3 * int(env.max_episode_length) + 10
@@ -114,6 +118,19 @@ def fly_cases(pilot: str, cases: list[FlightCase], fields: list[WindField], epis
                   "case_speed_ms": cases[k].speed_ms})
     recs.sort(key=lambda r: r["env"])
     return FlightResult(recs, starts, targets, trajs)
+
+
+def escape_settings(overrides: dict[str, float]) -> dict[str, Any]:
+    """``{"detour_s": 6}`` -> ``{"escape_detour_s": 6.0}``, the ``ShieldConfig`` fields of the stuck recovery;
+    raises ValueError naming the known keys for any other."""
+    from trainer.config import ShieldConfig
+
+    known = {f.name.removeprefix("escape_"): f for f in dataclasses.fields(ShieldConfig)
+             if f.name.startswith("escape_")}
+    bad = sorted(set(overrides) - set(known))
+    if bad:
+        raise ValueError(f"escape settings {bad} unknown; known: {sorted(known)}")
+    return {f"escape_{k}": type(getattr(ShieldConfig(), f"escape_{k}"))(v) for k, v in overrides.items()}
 
 
 def json_safe(x: Any) -> Any:

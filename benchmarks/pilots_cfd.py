@@ -5,12 +5,14 @@ cases (layouts never trained on, each in its own OpenFOAM time-mean at its own d
            [--episodes 10] [--speeds 3,10.5,18] [--manhattan-episodes 25] [--out results/pilots_cfd.json]
     python -m benchmarks.pilots_cfd --pilot shipped=checkpoints/policy.pt --pilot escape=checkpoints/policy.pt \
            --escape escape          # the same policy with the stuck recovery (trainer/escape.py) beside it
+           [--escape 'short=window_s:6,detour_s:6']   # ... or with other recovery settings (ShieldConfig.escape_*)
 
 The cases and seeds are ``benchmarks.validation``'s (so ``policy_success_cfd`` there is the first pilot's
 ``success_cfd`` here when it is the shipped policy). Per pilot: success / collisions / time-outs in OpenFOAM wind,
 ``success_feasible_cfd`` (success on the episodes the planner wins in the same field), by inlet speed, the four
 Manhattan cases, and its paired difference to the FIRST pilot (the baseline) with a 95 % bootstrap interval over
-layouts. Writes the JSON and a PNG beside it (success by inlet speed).
+layouts, and how its outcomes moved episode by episode (``outcomes_vs_baseline``: "timeout->success": n, ...).
+Writes the JSON and a PNG beside it (success by inlet speed).
 """
 
 from __future__ import annotations
@@ -25,7 +27,7 @@ from typing import Any
 
 import numpy as np
 
-from benchmarks.flight import FlightCase, cfd_field, fly_cases, json_safe, paired_gap, rates
+from benchmarks.flight import FlightCase, cfd_field, escape_settings, fly_cases, json_safe, paired_gap, rates
 from benchmarks.validation import ROOT, ValidationConfig, manhattan_cases, test_cases
 
 
@@ -33,6 +35,8 @@ from benchmarks.validation import ROOT, ValidationConfig, manhattan_cases, test_
 class PilotsConfig:
     pilots: tuple[tuple[str, str], ...] = (("shipped", "checkpoints/policy.pt"),)   # (name, checkpoint); first = baseline
     escape_pilots: tuple[str, ...] = ()   # names of the pilots flown with the stuck recovery (trainer/escape.py)
+    escape_overrides: tuple[tuple[str, tuple[tuple[str, float], ...]], ...] = ()   # (name, ((key, value), ...)):
+                                          # that pilot's ShieldConfig.escape_<key> settings, the defaults elsewhere
     speeds_ms: tuple[float, ...] = (3.0, 10.5, 18.0)
     episodes: int = 10
     manhattan_episodes: int = 25
@@ -46,6 +50,36 @@ def feasible_records(records: list[dict[str, Any]], planner: list[dict[str, Any]
     """The pilot's records of the episodes the planner wins (paired by env index: same cases, same seed)."""
     wins = {r["env"] for r in planner if r["outcome"] == "success"}
     return [r for r in records if r["env"] in wins]
+
+
+def outcome_transitions(records: list[dict[str, Any]], base: list[dict[str, Any]]) -> dict[str, int]:
+    """Paired episodes (by env index) counted by "baseline outcome->this outcome", changed outcomes only."""
+    before = {r["env"]: r["outcome"] for r in base}
+    out: dict[str, int] = {}
+    for r in records:
+        b = before.get(r["env"])
+        if b is not None and b != r["outcome"]:
+            key = f"{b}->{r['outcome']}"
+            out[key] = out.get(key, 0) + 1
+    return dict(sorted(out.items(), key=lambda kv: -kv[1]))
+
+
+def parse_escape(spec: str) -> tuple[str, tuple[tuple[str, float], ...]]:
+    """``"NAME"`` or ``"NAME=key:value,key:value"`` (``--escape``) -> (name, overrides); raises ValueError."""
+    name, sep, rest = spec.partition("=")
+    pairs: list[tuple[str, float]] = []
+    for item in [q for q in rest.split(",") if q.strip()] if sep else []:
+        k, colon, v = item.partition(":")
+        if not colon:
+            raise ValueError(f"--escape {spec!r}: expected key:value, got {item!r}")
+        try:
+            pairs.append((k.strip(), float(v)))
+        except ValueError:
+            raise ValueError(f"--escape {spec!r}: the value of {k.strip()!r} must be a number, got {v!r}") from None
+    if sep and not pairs:
+        raise ValueError(f"--escape {spec!r}: no settings after '='")
+    escape_settings(dict(pairs))     # unknown keys fail here, before any flight
+    return name, tuple(pairs)
 
 
 def pilot_summary(recs: list[dict[str, Any]], planner: list[dict[str, Any]], speeds: tuple[float, ...]
@@ -86,14 +120,17 @@ def run(cfg: PilotsConfig, out_path: Path) -> dict[str, Any]:
         [r for r in planner_man.records if r["case"] == fc.name])["success_rate"] for fc in man_cases}
     base: list[dict[str, Any]] | None = None
     for name, ckpt in cfg.pilots:
-        esc = name in cfg.escape_pilots
+        over = dict(dict(cfg.escape_overrides).get(name, ()))
+        esc: bool | dict[str, float] = over if over else name in cfg.escape_pilots
         res = fly_cases("policy", cases, fields, cfg.episodes, cfg.seed, ckpt, desc=f"{name} in cfd", escape=esc)
         if not (np.array_equal(res.starts_m, planner.starts_m) and np.array_equal(res.targets_m, planner.targets_m)):
             raise RuntimeError(f"pilots_cfd: {name}'s start/target pairs differ from the planner's; not paired")
         man_res = fly_cases("policy", man_cases, man_fields, cfg.manhattan_episodes, cfg.seed, ckpt,
                             desc=f"{name} manhattan", escape=esc)
         s = pilot_summary(res.records, planner.records, cfg.speeds_ms)
-        s["checkpoint"], s["escape"] = ckpt, esc
+        s["checkpoint"], s["escape"] = ckpt, esc is not False
+        if over:
+            s["escape_settings"] = escape_settings(over)
         s["manhattan"] = {fc.name.removeprefix("manhattan_"): rates(
             [r for r in man_res.records if r["case"] == fc.name])["success_rate"] for fc in man_cases}
         if base is None:
@@ -104,18 +141,24 @@ def run(cfg: PilotsConfig, out_path: Path) -> dict[str, Any]:
             fpt, flo, fhi = paired_gap(feasible_records(res.records, planner.records),
                                        feasible_records(base, planner.records), "success", cfg.n_boot, cfg.seed)
             s["feasible_gap_vs_baseline"], s["feasible_gap_vs_baseline_ci95"] = fpt, [flo, fhi]
+            s["outcomes_vs_baseline"] = outcome_transitions(res.records, base)
         out["pilots"][name] = s
     out.update({"baseline": cfg.pilots[0][0], "split": cfg.split, "test_layouts": len({fc.group for fc in cases}),
                 "episodes_per_pilot": len(cases) * cfg.episodes, "config": asdict(cfg),
                 "wall_s": time.monotonic() - t0,
                 "command": "python -m benchmarks.pilots_cfd " + " ".join(f"--pilot {n}={c}" for n, c in cfg.pilots)
-                + "".join(f" --escape {n}" for n in cfg.escape_pilots) + f" --split {cfg.split}"})
+                + "".join(f" --escape {_escape_spec(n, cfg)}" for n in cfg.escape_pilots) + f" --split {cfg.split}"})
     out_path.parent.mkdir(parents=True, exist_ok=True)
     tmp = out_path.with_suffix(".json.tmp")
     tmp.write_text(json.dumps(json_safe(out), indent=1))
     tmp.replace(out_path)
     _plot(out, out_path.with_suffix(".png"))
     return out
+
+
+def _escape_spec(name: str, cfg: PilotsConfig) -> str:
+    over = dict(cfg.escape_overrides).get(name, ())
+    return name + ("=" + ",".join(f"{k}:{v:g}" for k, v in over) if over else "")
 
 
 def table(out: dict[str, Any]) -> str:
@@ -165,8 +208,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--episodes", type=int, default=None, help="per (test layout, speed) (default 10; quick 2)")
     ap.add_argument("--manhattan-episodes", type=int, default=None, help="per Manhattan case (default 25; quick 2)")
     ap.add_argument("--speeds", default=None, help="comma list, m/s (default 3,10.5,18; quick 10.5)")
-    ap.add_argument("--escape", action="append", default=[], metavar="NAME",
-                    help="fly pilot NAME with the stuck recovery (trainer/escape.py) on (repeat for several)")
+    ap.add_argument("--escape", action="append", default=[], metavar="NAME[=key:value,...]",
+                    help="fly pilot NAME with the stuck recovery (trainer/escape.py) on (repeat for several); "
+                         "settings after '=' replace ShieldConfig.escape_<key> for that pilot (e.g. detour_s:6)")
     ap.add_argument("--split", choices=("test", "val"), default=PilotsConfig.split,
                     help="test: the layouts to report on; val: the surrogate's validation layouts, to choose settings")
     ap.add_argument("--quick", action="store_true", help="one test layout, one Manhattan case (CI)")
@@ -185,13 +229,19 @@ def main(argv: list[str] | None = None) -> int:
     if len({n for n, _ in pilots}) != len(pilots):
         print("error: --pilot names must differ", file=sys.stderr)
         return 2
-    unknown = sorted(set(a.escape) - {n for n, _ in pilots})
+    try:
+        escapes = [parse_escape(spec) for spec in a.escape]
+    except ValueError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    unknown = sorted({n for n, _ in escapes} - {n for n, _ in pilots})
     if unknown:
         print(f"error: --escape {unknown}: no --pilot of that name", file=sys.stderr)
         return 2
     speeds = tuple(float(v) for v in a.speeds.split(",")) if a.speeds else ((10.5,) if a.quick else
                                                                             PilotsConfig.speeds_ms)
-    cfg = PilotsConfig(pilots=tuple(pilots), escape_pilots=tuple(a.escape), speeds_ms=speeds,
+    cfg = PilotsConfig(pilots=tuple(pilots), escape_pilots=tuple(n for n, _ in escapes),
+                       escape_overrides=tuple((n, o) for n, o in escapes if o), speeds_ms=speeds,
                        episodes=a.episodes or (2 if a.quick else PilotsConfig.episodes),
                        manhattan_episodes=a.manhattan_episodes or (2 if a.quick else PilotsConfig.manhattan_episodes),
                        split=a.split, quick=a.quick)

@@ -137,17 +137,19 @@ class ShieldConfig:
     escape: bool = False
     escape_window_s: float = 10.0       # progress is measured over this window
     escape_progress_m: float = 5.0      # closing on the target by less than this in the window = stuck
-    escape_detour_s: float = 8.0        # the first detour's duration (x 1.5 for each further one); 0: none
+    escape_detour_s: float = 8.0        # the first detour's duration (x escape_growth for each further one); 0: none
     escape_terminal_m: float = 50.0     # a stuck drone this close to the target flies straight at it
+    escape_growth: float = 1.5          # each further detour of an episode lasts this factor longer
 
     def __post_init__(self) -> None:
         if not self.gain_per_s > 0 or self.margin_m < 0 or self.passes < 1 or self.memory_steps < 1 \
                 or self.memory_keep < 1:
             raise ValueError(f"ShieldConfig: need gain_per_s > 0, margin_m >= 0 and passes, memory_steps, "
                              f"memory_keep >= 1; got {self}")
-        if not (self.escape_window_s > 0 and self.escape_detour_s >= 0 and self.escape_terminal_m >= 0):
-            raise ValueError(f"ShieldConfig: need escape_window_s > 0, escape_detour_s >= 0 and escape_terminal_m "
-                             f">= 0; got {self}")
+        if not (self.escape_window_s > 0 and self.escape_detour_s >= 0 and self.escape_terminal_m >= 0
+                and self.escape_growth >= 1.0):
+            raise ValueError(f"ShieldConfig: need escape_window_s > 0, escape_detour_s >= 0, escape_terminal_m "
+                             f">= 0 and escape_growth >= 1; got {self}")
 
 
 @dataclass(frozen=True)

@@ -11,9 +11,9 @@ closing on its target:
 * ``p < min_progress_m`` after at least ``window_s`` of policy flight -> **stuck**:
   - within ``terminal_m`` of the target: fly straight at it for the rest of the episode (ground velocity
     ``offset / 2 s`` capped at the top airspeed, the observed wind drift subtracted, climb ``dz / 2 s``);
-  - else a **detour**: full airspeed perpendicular to the target direction for ``detour_s`` (x 1.5 for each
-    further detour of the episode, sides alternating, the first towards the district's centre, away from the
-    edges), the policy's own climb command kept; then the policy flies again and the window restarts.
+  - else a **detour**: full airspeed perpendicular to the target direction for ``detour_s`` (x ``growth`` = 1.5
+    for each further detour of the episode, sides alternating, the first towards the district's centre, away
+    from the edges), the policy's own climb command kept; then the policy flies again and the window restarts.
 
 Settings (``ShieldConfig.escape_*``: window 10 s, 5 m, detours of 8 s, terminal approach within 50 m) were fixed
 before any measurement; the first-side rule was chosen on the surrogate's validation layouts in OpenFOAM wind
@@ -36,11 +36,14 @@ class StuckEscape:
     """Per-env stuck detector and recovery manoeuvre (module docstring) for ``num_envs`` envs at ``control_hz``."""
 
     def __init__(self, num_envs: int, control_hz: float, *, window_s: float, min_progress_m: float,
-                 detour_s: float, terminal_m: float, top_airspeed_ms: float, max_climb_ms: float) -> None:
-        if window_s <= 0 or detour_s < 0 or control_hz <= 0 or top_airspeed_ms <= 0 or max_climb_ms <= 0:
-            raise ValueError(f"StuckEscape: need window_s, control_hz and the drone's speeds > 0 and detour_s >= 0; "
-                             f"got window_s={window_s}, detour_s={detour_s}, control_hz={control_hz}, "
-                             f"top_airspeed_ms={top_airspeed_ms}, max_climb_ms={max_climb_ms}")
+                 detour_s: float, terminal_m: float, top_airspeed_ms: float, max_climb_ms: float,
+                 growth: float = 1.5) -> None:
+        if window_s <= 0 or detour_s < 0 or control_hz <= 0 or top_airspeed_ms <= 0 or max_climb_ms <= 0 \
+                or growth < 1.0:
+            raise ValueError(f"StuckEscape: need window_s, control_hz and the drone's speeds > 0, detour_s >= 0 and "
+                             f"growth >= 1; got window_s={window_s}, detour_s={detour_s}, control_hz={control_hz}, "
+                             f"top_airspeed_ms={top_airspeed_ms}, max_climb_ms={max_climb_ms}, growth={growth}")
+        self.growth = float(growth)
         self.window = max(1, int(round(window_s * control_hz)))
         self.detour_steps = int(round(detour_s * control_hz))     # 0: no detours, only the terminal approach
         self.min_progress_m, self.terminal_m = float(min_progress_m), float(terminal_m)
@@ -111,6 +114,6 @@ class StuckEscape:
         self.side[mask] = side
         self.dir[mask] = left * side.unsqueeze(-1)
         n = self.detours[mask]
-        self.left[mask] = torch.ceil(self.detour_steps * torch.pow(1.5, n.to(torch.float32))).long()
+        self.left[mask] = torch.ceil(self.detour_steps * torch.pow(self.growth, n.to(torch.float32))).long()
         self.detours[mask] = n + 1
         self.mode[mask] = DETOUR

@@ -156,7 +156,8 @@ class ShieldedEnv:
         if cfg.escape:
             self.escape = StuckEscape(env.num_envs, env.cfg.control_hz, window_s=cfg.escape_window_s,
                                       min_progress_m=cfg.escape_progress_m, detour_s=cfg.escape_detour_s,
-                                      terminal_m=cfg.escape_terminal_m, top_airspeed_ms=self.top_airspeed_ms,
+                                      terminal_m=cfg.escape_terminal_m, growth=cfg.escape_growth,
+                                      top_airspeed_ms=self.top_airspeed_ms,
                                       max_climb_ms=float(env.cfg.drone.max_climb_ms))
         self._keep(env.get_observations())
 

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 
-from benchmarks.pilots_cfd import feasible_records, main, pilot_summary
+from benchmarks.pilots_cfd import feasible_records, main, outcome_transitions, parse_escape, pilot_summary
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -30,11 +30,30 @@ def test_the_feasible_share_counts_only_the_planners_wins() -> None:
     assert s["by_speed"]["10.5"]["success_feasible_cfd"] == pytest.approx(1 / 3)
 
 
+def test_outcome_transitions_count_changed_episodes_only() -> None:
+    """Baseline s t t c, pilot s s o c: one timeout -> success, one timeout -> out of bounds; unchanged ones not
+    counted."""
+    base = _recs("sttc")
+    pilot = _recs("sstc")
+    pilot[2]["outcome"] = "out_of_bounds"
+    assert outcome_transitions(pilot, base) == {"timeout->success": 1, "timeout->out_of_bounds": 1}
+
+
+def test_escape_specs_parse_and_refuse() -> None:
+    assert parse_escape("esc") == ("esc", ())
+    assert parse_escape("g1=growth:1,window_s:6") == ("g1", (("growth", 1.0), ("window_s", 6.0)))
+    for bad, msg in (("x=speed:1", "unknown"), ("x=growth", "key:value"), ("x=", "no settings"),
+                     ("x=growth:fast", "must be a number")):
+        with pytest.raises(ValueError, match=msg):
+            parse_escape(bad)
+
+
 @pytest.mark.parametrize("argv, msg", [
     (["--pilot", "nocheckpoint"], "NAME=CHECKPOINT"),
     (["--pilot", "a=/nonexistent.pt"], "no checkpoint"),
     (["--pilot", "a=checkpoints/policy.pt", "--pilot", "a=checkpoints/policy.pt"], "must differ"),
     (["--pilot", "a=checkpoints/policy.pt", "--escape", "b"], "no --pilot of that name"),
+    (["--pilot", "a=checkpoints/policy.pt", "--escape", "a=bogus:1"], "unknown"),
 ])
 def test_bad_pilots_are_refused(argv: list[str], msg: str, capsys: pytest.CaptureFixture[str]) -> None:
     assert main(argv) == 2

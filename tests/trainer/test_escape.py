@@ -79,6 +79,20 @@ def test_bad_settings_are_refused() -> None:
     with pytest.raises(ValueError, match="window_s"):
         StuckEscape(1, 5.0, window_s=0.0, min_progress_m=5.0, detour_s=1.0, terminal_m=50.0, top_airspeed_ms=TOP,
                     max_climb_ms=CLIMB)
+    with pytest.raises(ValueError, match="growth"):
+        StuckEscape(1, 5.0, window_s=1.0, min_progress_m=5.0, detour_s=1.0, terminal_m=50.0, top_airspeed_ms=TOP,
+                    max_climb_ms=CLIMB, growth=0.5)
+
+
+def test_growth_sets_the_length_of_further_detours() -> None:
+    """growth 2: the second detour lasts ceil(2 x 2) = 4 steps (1.5 would give 3); growth 1: all last 2."""
+    raw, policy = _obs([[300.0, 0.0, 0.0]]), torch.tensor([[0.5, 0.0, 0.0]])
+    for growth, n_second in ((2.0, 4), (1.0, 2)):
+        esc = StuckEscape(1, 1.0, window_s=3.0, min_progress_m=5.0, detour_s=2.0, terminal_m=50.0,
+                          top_airspeed_ms=TOP, max_climb_ms=CLIMB, growth=growth)
+        ys = [round(float(esc(raw, policy, _side())[0, 1]), 6) for _ in range(16)]
+        assert ys[3:5] == [1.0, 1.0] and ys[5:8] == [0.0] * 3
+        assert ys[8:8 + n_second] == [-1.0] * n_second and ys[8 + n_second] == 0.0
 
 
 def test_first_detour_turns_away_from_the_near_edge() -> None:

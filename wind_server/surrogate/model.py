@@ -29,6 +29,9 @@ class ModelConfig:
     canonical: bool = False      # trained in the canonical frame (wind moved into [0, 45] deg by a symmetry)
     fidelity_heads: bool = False  # a second output head for the low-fidelity (steady) labels: both heads share the
                                   # network, training uses each sample's own head, inference the URANS head (0)
+    spectral_levels: tuple[int, ...] = ()  # decoder levels (0 = full grid, 1 = N/2, ...) followed by a global
+                                           # Fourier filter block (:class:`SpectralMix`); () = the plain U-Net
+    spectral_modes: int = 12      # Fourier modes kept per axis by each SpectralMix
 
     @property
     def n_heads(self) -> int:
@@ -36,6 +39,10 @@ class ModelConfig:
 
     def __post_init__(self) -> None:
         check_channels(self.channels)
+        bad = [lv for lv in self.spectral_levels if not 0 <= lv < self.depth]
+        if bad or self.spectral_modes < 1:
+            raise ValueError(f"ModelConfig: spectral_levels must lie in [0, depth={self.depth}) and spectral_modes "
+                             f">= 1; got levels {list(self.spectral_levels)}, modes {self.spectral_modes}")
         if self.in_channels != len(self.channels):
             raise ValueError(f"ModelConfig.in_channels={self.in_channels} but {len(self.channels)} channels "
                              f"{list(self.channels)}; use ModelConfig.for_channels")
@@ -52,6 +59,7 @@ class ModelConfig:
         no norm and the base channels."""
         d = {"norm": "none", **d}
         d["channels"] = tuple(d.get("channels", CHANNELS))
+        d["spectral_levels"] = tuple(d.get("spectral_levels", ()))
         return ModelConfig(**d)
 
 
@@ -72,6 +80,38 @@ def _block(c_in: int, c_out: int, n_conv: int, norm: str = "group") -> nn.Sequen
     return nn.Sequential(*layers)
 
 
+class SpectralMix(nn.Module):
+    """A global filter (FNO / GFNet style) added to a feature map: ``h + W1x1(irfft2(K * rfft2(h)))``.
+
+    ``K`` (C, 2 * modes, modes) complex holds one learned filter per channel on the lowest ``modes`` frequencies
+    of each axis (both signs along y, the non-negative ones along x of the real FFT); the 1x1 convolution mixes
+    the filtered channels. It gives every cell the whole district's features at this level's resolution, where
+    the 3x3 stacks see a few cells. The 1x1 weights start at zero, so a model gains the block as an identity (a
+    trained U-Net keeps its output until fine-tuning moves it). The FFT runs in float32 (also under autocast)."""
+
+    def __init__(self, channels: int, modes: int) -> None:
+        super().__init__()
+        self.modes = int(modes)
+        scale = 1.0 / channels
+        # real and imaginary parts as 3-D tensors (a 4-D one would be re-strided by channels_last)
+        self.filt_re = nn.Parameter(scale * torch.randn(channels, 2 * self.modes, self.modes))
+        self.filt_im = nn.Parameter(scale * torch.randn(channels, 2 * self.modes, self.modes))
+        self.mix = nn.Conv2d(channels, channels, 1)
+        nn.init.zeros_(self.mix.weight)
+        nn.init.zeros_(self.mix.bias)
+
+    def forward(self, h: torch.Tensor) -> torch.Tensor:
+        b, c, ny, nx = h.shape
+        m = min(self.modes, ny // 2, nx // 2 + 1)
+        spec = torch.fft.rfft2(h.float(), norm="ortho")                    # (B, C, ny, nx // 2 + 1)
+        k = torch.complex(self.filt_re.float(), self.filt_im.float())
+        out = torch.zeros_like(spec)
+        out[:, :, :m, :m] = spec[:, :, :m, :m] * k[:, :m, :m]
+        out[:, :, ny - m:, :m] = spec[:, :, ny - m:, :m] * k[:, self.modes:self.modes + m, :m]
+        g = torch.fft.irfft2(out, s=(ny, nx), norm="ortho").to(h.dtype)
+        return h + self.mix(g)
+
+
 class UNet(nn.Module):
     """Encoder (conv blocks + 2x2 max-pool) and decoder (bilinear up-sampling + skip concat + conv block)."""
 
@@ -89,6 +129,8 @@ class UNet(nn.Module):
         for i in range(cfg.depth - 1, -1, -1):
             self.dec.append(_block(c_prev + ch[i], ch[i], cfg.convs_per_level, cfg.norm))
             c_prev = ch[i]
+        # decoder block j works at level depth - 1 - j; SpectralMix after the listed levels
+        self.spec = nn.ModuleDict({str(lv): SpectralMix(ch[lv], cfg.spectral_modes) for lv in cfg.spectral_levels})
         self.head = nn.Conv2d(c_prev, cfg.out_channels * cfg.n_heads, 1)
         self.pool = nn.MaxPool2d(2)
         self.up = nn.Upsample(scale_factor=2, mode="bilinear", align_corners=False)
@@ -101,8 +143,11 @@ class UNet(nn.Module):
             if i < self.cfg.depth:
                 skips.append(h)
                 h = self.pool(h)
-        for blk in self.dec:
+        for j, blk in enumerate(self.dec):
             h = blk(torch.cat([self.up(h), skips.pop()], dim=1))
+            key = str(self.cfg.depth - 1 - j)
+            if key in self.spec:
+                h = self.spec[key](h)
         out = self.head(h)
         return out if air is None else out * air
 

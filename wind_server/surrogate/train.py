@@ -90,9 +90,13 @@ def _normalisation_heads(x: torch.Tensor, y: torch.Tensor, air: torch.Tensor, he
 
 def _load_init(net: SurrogateNet, path: str) -> None:
     """Start from a checkpoint's weights and normalisation. A model without fidelity heads starting a model
-    with them: both heads (weights and output std) begin as its one head."""
-    sd = torch.load(path, weights_only=True)["state_dict"]
+    with them: both heads (weights and output std) begin as its one head. Spectral blocks (``spectral_levels``)
+    the checkpoint lacks keep their identity start (:class:`SpectralMix`)."""
+    sd = dict(torch.load(path, weights_only=True)["state_dict"])
     mine = net.state_dict()
+    for k in mine:
+        if k.startswith("net.spec.") and k not in sd:
+            sd[k] = mine[k]
     if sd["net.head.weight"].shape != mine["net.head.weight"].shape:
         if not net.net.cfg.fidelity_heads or 2 * sd["net.head.weight"].shape[0] != mine["net.head.weight"].shape[0]:
             raise ValueError(f"--init-from {path}: its output head {tuple(sd['net.head.weight'].shape)} does not "
@@ -327,6 +331,13 @@ def train(tcfg: TrainConfig, mcfg: ModelConfig, resume: bool, ckpt: Path, state_
             "finished": epoch >= tcfg.epochs, "checkpoint": str(ckpt)}
 
 
+def _levels(text: str) -> tuple[int, ...]:
+    try:
+        return tuple(int(v) for v in text.split(",") if v.strip())
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected comma-separated level numbers like 1,2; got {text!r}") from None
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m wind_server.surrogate.train", description=__doc__.split("\n")[0],
                                  formatter_class=argparse.ArgumentDefaultsHelpFormatter)
@@ -354,6 +365,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--fidelity-heads", action="store_true",
                     help="a second output head trained on low-fidelity (steady) --pseudo labels; inference uses the "
                          "URANS head")
+    ap.add_argument("--spectral-levels", type=_levels, default=(), metavar="L,L",
+                    help="decoder levels (0 = full grid, 1 = half, ...) followed by a global Fourier filter block "
+                         "(model.SpectralMix); with --init-from the blocks start as the identity")
+    ap.add_argument("--spectral-modes", type=int, default=m.spectral_modes, help="Fourier modes per axis kept")
     ap.add_argument("--checkpoint", type=Path, default=DEFAULT_CKPT)
     ap.add_argument("--state", type=Path, default=DEFAULT_STATE)
     ap.add_argument("--dirs", nargs="*", type=Path, default=None, help="case folders (default: shared + generated)")
@@ -364,11 +379,14 @@ def main(argv: list[str] | None = None) -> int:
             ap.error(f"--init-from {a.init_from}: no such checkpoint")
         mcfg = ModelConfig.from_json_dict(torch.load(a.init_from, weights_only=True)["model_config"])
         mcfg = replace(mcfg, fidelity_heads=mcfg.fidelity_heads or a.fidelity_heads)
+        if a.spectral_levels and not mcfg.spectral_levels:
+            mcfg = replace(mcfg, spectral_levels=a.spectral_levels, spectral_modes=a.spectral_modes)
     else:
         mcfg = ModelConfig.for_channels(a.rays, base_channels=a.base_channels, depth=a.depth,
                                         convs_per_level=a.convs_per_level,
                                         label_encoding=a.label_encoding, norm=a.norm, canonical=a.canonical,
-                                        fidelity_heads=a.fidelity_heads)
+                                        fidelity_heads=a.fidelity_heads, spectral_levels=a.spectral_levels,
+                                        spectral_modes=a.spectral_modes)
     if a.more_epochs and not a.resume:
         ap.error("--more-epochs extends a saved run: use it with --resume")
     print(json.dumps(train(tcfg, mcfg, a.resume, a.checkpoint, a.state, a.dirs, a.more_epochs)))
