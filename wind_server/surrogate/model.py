@@ -98,7 +98,8 @@ class SpectralMix(nn.Module):
         self.filt_im = nn.Parameter(scale * torch.randn(channels, 2 * self.modes, self.modes))
         self.mix = nn.Conv2d(channels, channels, 1)
         nn.init.zeros_(self.mix.weight)
-        nn.init.zeros_(self.mix.bias)
+        if self.mix.bias is not None:
+            nn.init.zeros_(self.mix.bias)
 
     def forward(self, h: torch.Tensor) -> torch.Tensor:
         b, c, ny, nx = h.shape
