@@ -62,12 +62,15 @@ def _layout_files(cases: list[FlightCase], folder: Path) -> list[str]:
 def fly_cases(pilot: str, cases: list[FlightCase], fields: list[WindField], episodes_per_case: int, seed: int,
               checkpoint: str = "checkpoints/policy.pt", max_episode_s: float | None = None,
               plot_envs: set[int] | None = None, desc: str = "fly",
-              escape: bool | dict[str, float] = False) -> FlightResult:
+              escape: bool | dict[str, float] = False, plan_fields: list[WindField] | None = None,
+              local_wind: str = "truth") -> FlightResult:
     """Fly ``pilot`` ("policy": the checkpoint's actor with its safety filter setting and the perception it was
     trained with; "expert": the privileged planner, no filter) ``episodes_per_case`` times through each case, in its field (``fields[k]`` for
     ``cases[k]``, m/s). Deterministic actions; no retries (a timeout is a failure). ``escape``: the policy flies
     with the stuck recovery on (trainer/escape.py; inside its filter); a dict turns it on with these
-    ``ShieldConfig.escape_<key>`` settings (``{"detour_s": 6.0}``), :func:`escape_settings` checks the keys."""
+    ``ShieldConfig.escape_<key>`` settings (``{"detour_s": 6.0}``), :func:`escape_settings` checks the keys.
+    ``plan_fields`` (one per case) / ``local_wind``: the planner plans in these fields instead of the flown ones
+    and corrects for this local wind (trainer/expert.py: the map-informed planner)."""
     from sim_server.wind import PerEnvFieldWind
     from trainer.curriculum import PhaseTask
     from trainer.envs import make_env, make_sim_config, sim_task
@@ -76,6 +79,9 @@ def fly_cases(pilot: str, cases: list[FlightCase], fields: list[WindField], epis
 
     if pilot not in ("policy", "expert"):
         raise ValueError(f"fly_cases: pilot must be 'policy' or 'expert', got {pilot!r}")
+    if plan_fields is not None and (pilot != "expert" or len(plan_fields) != len(cases)):
+        raise ValueError(f"fly_cases: plan_fields are for the expert pilot, one per case ({len(plan_fields)} for "
+                         f"{len(cases)} cases, pilot {pilot!r})")
     if len(cases) != len(fields) or not cases:
         raise ValueError(f"fly_cases: need one field per case and at least one case ({len(cases)} cases, "
                          f"{len(fields)} fields)")
@@ -99,7 +105,8 @@ def fly_cases(pilot: str, cases: list[FlightCase], fields: list[WindField], epis
             starts, targets = st.start_w_m.copy(), st.target_w_m.copy()
             cfg = None
             if pilot == "expert":
-                actor: Any = ExpertPilot(env)
+                plan = None if plan_fields is None else [(f.ux, f.uy) for f in plan_fields for _ in range(e)]
+                actor: Any = ExpertPilot(env, plan_fields=plan, local_wind=local_wind)
             else:
                 actor, cfg = load_actor(checkpoint, env.get_observations())
             shield = shield_config("config", cfg, "on" if escape is not False and pilot == "policy" else "config")

@@ -3,6 +3,7 @@ cases (layouts never trained on, each in its own OpenFOAM time-mean at its own d
 
     python -m benchmarks.pilots_cfd --pilot shipped=checkpoints/policy.pt --pilot cfd=runs/cfd_finetune/cfd/latest.pt
            [--episodes 10] [--speeds 3,10.5,18] [--manhattan-episodes 25] [--out results/pilots_cfd.json]
+    python -m benchmarks.pilots_cfd --map-planner surrogate --map-planner still   # + the map-informed planner
     python -m benchmarks.pilots_cfd --pilot shipped=checkpoints/policy.pt --pilot escape=checkpoints/policy.pt \
            --escape escape          # the same policy with the stuck recovery (trainer/escape.py) beside it
            [--escape 'short=window_s:6,detour_s:6']   # ... or with other recovery settings (ShieldConfig.escape_*)
@@ -12,6 +13,9 @@ The cases and seeds are ``benchmarks.validation``'s (so ``policy_success_cfd`` t
 ``success_feasible_cfd`` (success on the episodes the planner wins in the same field), by inlet speed, the four
 Manhattan cases, and its paired difference to the FIRST pilot (the baseline) with a 95 % bootstrap interval over
 layouts, and how its outcomes moved episode by episode (``outcomes_vs_baseline``: "timeout->success": n, ...).
+``--map-planner surrogate|still`` also flies the planner as a non-privileged, map-informed pilot: it plans in the
+wind server's prediction of each case (or in still air) and corrects for the drift it measures, while the drone
+flies in the OpenFOAM truth (``map_planners`` in the JSON, paired against the baseline pilot too).
 Writes the JSON and a PNG beside it (success by inlet speed).
 """
 
@@ -42,6 +46,10 @@ class PilotsConfig:
     manhattan_episodes: int = 25
     seed: int = 11                    # benchmarks.validation's
     split: str = "test"               # "test" (report) or "val" (the surrogate's validation layouts: to choose)
+    map_planners: tuple[str, ...] = ()   # map-informed planners, "FIELD[:LOCAL]": FIELD "surrogate" or "still" (the
+                                      # planning field), LOCAL the wind it corrects for: "drift" (measured, default)
+                                      # or "plan" (its own field at its position)
+    surrogate_checkpoint: str = "checkpoints/wind_surrogate.pt"
     n_boot: int = 2000
     quick: bool = False
 
@@ -119,6 +127,12 @@ def run(cfg: PilotsConfig, out_path: Path) -> dict[str, Any]:
     out["planner"]["manhattan"] = {fc.name.removeprefix("manhattan_"): rates(
         [r for r in planner_man.records if r["case"] == fc.name])["success_rate"] for fc in man_cases}
     base: list[dict[str, Any]] | None = None
+    maps = {}
+    for spec in cfg.map_planners:
+        src, local = parse_map_planner(spec)
+        maps[spec] = fly_cases("expert", cases, fields, cfg.episodes, cfg.seed, first_ckpt,
+                               desc=f"map planner ({spec})", plan_fields=_plan_fields(src, cases, items, cfg),
+                               local_wind=local).records
     for name, ckpt in cfg.pilots:
         over = dict(dict(cfg.escape_overrides).get(name, ()))
         esc: bool | dict[str, float] = over if over else name in cfg.escape_pilots
@@ -143,17 +157,52 @@ def run(cfg: PilotsConfig, out_path: Path) -> dict[str, Any]:
             s["feasible_gap_vs_baseline"], s["feasible_gap_vs_baseline_ci95"] = fpt, [flo, fhi]
             s["outcomes_vs_baseline"] = outcome_transitions(res.records, base)
         out["pilots"][name] = s
+    out["map_planners"] = {}
+    for spec, recs in maps.items():
+        src, local = parse_map_planner(spec)
+        s = pilot_summary(recs, planner.records, cfg.speeds_ms)
+        assert base is not None
+        pt, lo, hi = paired_gap(recs, base, "success", cfg.n_boot, cfg.seed)
+        s.update({"planning_field": src, "local_wind": local, "success_gap_vs_baseline": pt,
+                  "success_gap_vs_baseline_ci95": [lo, hi], "outcomes_vs_baseline": outcome_transitions(recs, base)})
+        out["map_planners"][f"map_{src}" + ("" if local == "drift" else f"_{local}")] = s
     out.update({"baseline": cfg.pilots[0][0], "split": cfg.split, "test_layouts": len({fc.group for fc in cases}),
                 "episodes_per_pilot": len(cases) * cfg.episodes, "config": asdict(cfg),
                 "wall_s": time.monotonic() - t0,
                 "command": "python -m benchmarks.pilots_cfd " + " ".join(f"--pilot {n}={c}" for n, c in cfg.pilots)
-                + "".join(f" --escape {_escape_spec(n, cfg)}" for n in cfg.escape_pilots) + f" --split {cfg.split}"})
+                + "".join(f" --escape {_escape_spec(n, cfg)}" for n in cfg.escape_pilots)
+                + "".join(f" --map-planner {m}" for m in cfg.map_planners) + f" --split {cfg.split}"})
     out_path.parent.mkdir(parents=True, exist_ok=True)
     tmp = out_path.with_suffix(".json.tmp")
     tmp.write_text(json.dumps(json_safe(out), indent=1))
     tmp.replace(out_path)
     _plot(out, out_path.with_suffix(".png"))
     return out
+
+
+def parse_map_planner(spec: str) -> tuple[str, str]:
+    """``"surrogate"`` / ``"still:plan"`` -> (planning field, local wind); raises ValueError."""
+    src, _, local = spec.partition(":")
+    local = local or "drift"
+    if src not in ("surrogate", "still") or local not in ("drift", "plan"):
+        raise ValueError(f"--map-planner {spec!r}: expected FIELD[:LOCAL] with FIELD surrogate or still and LOCAL "
+                         "drift or plan")
+    return src, local
+
+
+def _plan_fields(src: str, cases: list[FlightCase], items: list[tuple[FlightCase, Any]], cfg: PilotsConfig,
+                 ) -> list[Any]:
+    """The map-informed planner's planning field per case: the surrogate's prediction, or still air (m/s)."""
+    from protocol.layout import WindCondition
+    from protocol.schemas import WindField
+
+    if src == "still":
+        return [WindField(np.zeros_like(c.ux), np.zeros_like(c.uy), c.layout.district_size_m / c.ux.shape[0])
+                for _, c in items]
+    from wind_server.surrogate.inference import Surrogate
+
+    model = Surrogate.load(cfg.surrogate_checkpoint, threads=1, precision="fp32")
+    return [model.predict([fc.layout], [WindCondition(fc.angle_deg, fc.speed_ms)])[0] for fc in cases]
 
 
 def _escape_spec(name: str, cfg: PilotsConfig) -> str:
@@ -166,7 +215,7 @@ def table(out: dict[str, Any]) -> str:
     head = f"{'pilot':<14}{'success':>9}{'feasible':>10}{'coll.':>7}" + "".join(f"{'@' + s:>8}" for s in speeds)
     head += f"{'  vs ' + out['baseline'] + ' [95% CI]':>28}"
     lines = [head]
-    for name, s in [("planner", out["planner"])] + list(out["pilots"].items()):
+    for name, s in [("planner", out["planner"])] + list(out["pilots"].items()) + list(out["map_planners"].items()):
         row = (f"{name:<14}{s['success_cfd']:>9.3f}{s['success_feasible_cfd']:>10.3f}{s['collision_cfd']:>7.3f}"
                + "".join(f"{s['by_speed'][k]['success_cfd']:>8.3f}" for k in speeds))
         if "success_gap_vs_baseline" in s:
@@ -183,8 +232,8 @@ def _plot(out: dict[str, Any], path: Path) -> None:
     import matplotlib.pyplot as plt
 
     speeds = list(out["planner"]["by_speed"])
-    names = ["planner"] + list(out["pilots"])
-    rows = [out["planner"]] + list(out["pilots"].values())
+    names = ["planner"] + list(out["pilots"]) + list(out.get("map_planners", {}))
+    rows = [out["planner"]] + list(out["pilots"].values()) + list(out.get("map_planners", {}).values())
     fig, ax = plt.subplots(figsize=(7.5, 3.8))
     w = 0.8 / len(names)
     x = np.arange(len(speeds) + 1)
@@ -213,6 +262,12 @@ def main(argv: list[str] | None = None) -> int:
                          "settings after '=' replace ShieldConfig.escape_<key> for that pilot (e.g. detour_s:6)")
     ap.add_argument("--split", choices=("test", "val"), default=PilotsConfig.split,
                     help="test: the layouts to report on; val: the surrogate's validation layouts, to choose settings")
+    ap.add_argument("--map-planner", action="append", default=[], metavar="FIELD[:LOCAL]",
+                    help="also fly the map-informed planner (repeat for several): FIELD surrogate (it plans in the "
+                         "wind server's prediction) or still (in still air); it flies in the OpenFOAM truth and "
+                         "corrects for LOCAL: drift (the drift it measures, default) or plan (its field)")
+    ap.add_argument("--surrogate-checkpoint", default=PilotsConfig.surrogate_checkpoint,
+                    help="the wind server's model for --map-planner surrogate")
     ap.add_argument("--quick", action="store_true", help="one test layout, one Manhattan case (CI)")
     ap.add_argument("--out", default=str(ROOT / "results" / "pilots_cfd.json"))
     a = ap.parse_args(argv)
@@ -244,7 +299,16 @@ def main(argv: list[str] | None = None) -> int:
                        escape_overrides=tuple((n, o) for n, o in escapes if o), speeds_ms=speeds,
                        episodes=a.episodes or (2 if a.quick else PilotsConfig.episodes),
                        manhattan_episodes=a.manhattan_episodes or (2 if a.quick else PilotsConfig.manhattan_episodes),
-                       split=a.split, quick=a.quick)
+                       split=a.split, quick=a.quick, map_planners=tuple(dict.fromkeys(a.map_planner)),
+                       surrogate_checkpoint=a.surrogate_checkpoint)
+    try:
+        srcs = {parse_map_planner(m)[0] for m in cfg.map_planners}
+    except ValueError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    if "surrogate" in srcs and not Path(cfg.surrogate_checkpoint).is_file():
+        print(f"error: --surrogate-checkpoint {cfg.surrogate_checkpoint}: no such file", file=sys.stderr)
+        return 2
     try:
         out = run(cfg, Path(a.out))
     except (FileNotFoundError, RuntimeError, ValueError) as e:

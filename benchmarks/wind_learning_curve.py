@@ -13,7 +13,9 @@ layouts (the data-set target) and the layouts that a 0.10 error would need if th
 ``--recipe lowfi`` trains the class of surrogates v0.5 / v0.6 instead: the same network with fidelity heads, the
 139 steady districts of ``data/wind_steady_f16.npz`` x 8 symmetries beside each URANS subset (the same for
 every size: only the OpenFOAM URANS layouts vary, nested as before) and the strong-zone loss; its runs live in
-``runs/wind_learning_curve_lowfi/`` and its JSON is ``results/wind_learning_curve_lowfi.json``.
+``runs/wind_learning_curve_lowfi/`` and its JSON is ``results/wind_learning_curve_lowfi.json``. ``--recipe
+spectral``: the URANS recipe with global Fourier filter blocks after the decoder's levels 1 and 2
+(``wind_server.surrogate.model.SpectralMix``, 12 modes), in ``runs/wind_learning_curve_spectral/``.
 
 The case list is loaded once, so CFD cases finished while it runs do not enter it. Resumable: each size's run
 lives in ``runs/wind_learning_curve/N<size>/`` and a finished one is not trained again. Writes
@@ -44,7 +46,7 @@ class CurveConfig:
     threads: int = 1
     chunk_minutes: float = 30.0
     runs_dir: str = "runs/wind_learning_curve"
-    recipe: str = "urans"             # "urans" (the URANS cases alone) or "lowfi" (RECIPES)
+    recipe: str = "urans"             # "urans" (the URANS cases alone), "lowfi" or "spectral" (RECIPES)
     quick: bool = False
     target_layouts: int = 300
     target_rel_l2: float = 0.10
@@ -55,6 +57,7 @@ RECIPES: dict[str, tuple[dict, dict]] = {
     "urans": ({}, {}),
     "lowfi": ({"pseudo": "data/wind_steady_f16.npz", "pseudo_symmetries": 8, "loss": "rel_l2_strong"},
               {"fidelity_heads": True}),
+    "spectral": ({}, {"spectral_levels": (1, 2), "spectral_modes": 12}),   # URANS only + global Fourier filters
 }
 
 

@@ -88,10 +88,12 @@ class Pilot(Protocol):
 class ExpertPilot:
     """The planning expert behind the actor interface ``run_mode`` uses (``pilot(obs)``, ``pilot.reset(dones)``)."""
 
-    def __init__(self, env: Any) -> None:
+    def __init__(self, env: Any, plan_fields: Any = None, local_wind: str = "truth") -> None:
+        """``plan_fields`` / ``local_wind``: the map-informed planner (trainer/expert.py); default privileged."""
         from trainer.expert import PlanningExpert
 
-        self.expert = PlanningExpert(env)
+        self.expert = PlanningExpert(env, plan_fields=plan_fields, local_wind=local_wind)
+        self.top_ms = float(env.cfg.drone.top_airspeed_ms)
 
     def __call__(self, obs: Any, stochastic_output: bool = False) -> Any:
         """The expert's actions; it has no Gaussian to sample (``stochastic_output`` is refused)."""
@@ -99,6 +101,10 @@ class ExpertPilot:
 
         if stochastic_output:
             raise ValueError("the planning expert is deterministic; --stochastic applies to --pilot policy only")
+        if self.expert.local_wind == "drift":     # the drift the drone measures (obs 81-82) ~ the local wind
+            from sim_server.observation import DRIFT_SLICE
+            raw = obs["policy"] if hasattr(obs, "keys") else obs
+            self.expert.drift_ms = np.asarray(raw[:, DRIFT_SLICE][:, :2].cpu().numpy(), np.float64) * self.top_ms
         return torch.as_tensor(self.expert.actions())
 
     def reset(self, dones: Any = None) -> None:

@@ -11,12 +11,19 @@ Action (the sim's action space, sim_server/dynamics.py): follow the predecessor 
 target, fly there at ``cruise_frac`` x top speed (slower in sharp turns and near the target), as an AIRSPEED
 command = desired ground velocity - local wind (clipped to the speed limit); climb towards the target altitude.
 Batched over envs (one numpy gather per look-ahead hop); plans are cached by (layout, target cell).
+
+A map-informed, non-privileged variant (``plan_fields`` + ``local_wind``): the planner plans in a field it is
+GIVEN (the wind server's prediction of the district, or still air) while the drone flies in the env's own field
+(the OpenFOAM truth), and it estimates the local wind from that given field at its position ("plan") or from the
+drift the drone measures (obs 81-82, "drift") instead of reading the truth ("truth", the privileged default).
+It knows only the building map and a predicted wind: what the wind server's promise is worth to a pilot.
 """
 
 from __future__ import annotations
 
 from collections import OrderedDict
-from dataclasses import dataclass
+from collections.abc import Sequence
+from dataclasses import dataclass, replace
 from typing import Any
 
 import cv2
@@ -57,6 +64,7 @@ def ground_speed(ux: np.ndarray | float, uy: np.ndarray | float, wx: np.ndarray,
     return np.where(disc >= 0.0, np.maximum(v, 0.0), 0.0)
 
 
+LOCAL_WINDS = ("truth", "plan", "drift")
 _FAR_RECT = np.array([-1e7, -1e7, -1e7 + 1e-3, -1e7 + 1e-3])    # padding footprint, never the nearest
 
 
@@ -64,12 +72,28 @@ class PlanningExpert:
     """Labels actions for the envs of a vectorised env (``sim_server.vec_env.DistrictVecEnv`` or a wrapper of
     it), from its privileged view (``env.privileged()``, ``env.scenes(ids)``; with or without workers)."""
 
-    def __init__(self, env: Any, cfg: ExpertConfig = ExpertConfig()) -> None:
+    def __init__(self, env: Any, cfg: ExpertConfig = ExpertConfig(),
+                 plan_fields: Sequence[tuple[np.ndarray, np.ndarray]] | None = None, local_wind: str = "truth") -> None:
+        """``plan_fields``: per env (ux, uy) (G, G) [iy, ix] m/s, the field to plan in instead of the one flown
+        (module docstring); ``local_wind``: the wind the airspeed command corrects for, one of ``LOCAL_WINDS``
+        ("drift" needs :attr:`drift_ms` set before each :meth:`actions`)."""
         if not (hasattr(env, "privileged") and hasattr(env, "scenes")):
             raise TypeError(f"PlanningExpert needs an env with privileged() and scenes() (DistrictVecEnv), got "
                             f"{type(env).__name__}")
         self.env, self.cfg = env, cfg
         self.n = int(env.num_envs)
+        if local_wind not in LOCAL_WINDS or (local_wind == "plan" and plan_fields is None):
+            raise ValueError(f"PlanningExpert: local_wind must be one of {LOCAL_WINDS} ('plan' needs plan_fields), "
+                             f"got {local_wind!r}")
+        self.local_wind = local_wind
+        self._plan: tuple[np.ndarray, np.ndarray] | None = None
+        if plan_fields is not None:
+            if len(plan_fields) != self.n or len({f[0].shape for f in plan_fields}) != 1:
+                raise ValueError(f"PlanningExpert: need one plan field per env ({self.n}), all of one grid shape; "
+                                 f"got {len(plan_fields)} of shapes {sorted({f[0].shape for f in plan_fields})}")
+            self._plan = (np.stack([np.asarray(f[0], np.float32) for f in plan_fields]),
+                          np.stack([np.asarray(f[1], np.float32) for f in plan_fields]))
+        self.drift_ms: np.ndarray | None = None       # (N, 2) measured drift, for local_wind "drift"
         self.top_ms = env.cfg.drone.top_airspeed_ms
         self.climb_ms = env.cfg.drone.max_climb_ms
         self._graphs: OrderedDict[tuple[int, int], tuple[Any, ...]] = OrderedDict()
@@ -90,7 +114,12 @@ class PlanningExpert:
         changed = np.flatnonzero(st.scene_id != self._scene_id)
         if not changed.size:
             return
+        from sim_server.privileged import content_key
+
         for i, sc in zip(changed.tolist(), self.env.scenes(changed)):
+            if self._plan is not None:     # plan in the given field, not in the one flown
+                ux, uy = self._plan[0][i], self._plan[1][i]
+                sc = replace(sc, wind_ux_ms=ux, wind_uy_ms=uy, field_key=content_key(ux, uy))
             self._scenes[i] = sc
             m = sc.rects_m.shape[0]
             if m > self.rects.shape[1]:
@@ -234,6 +263,28 @@ class PlanningExpert:
         return away * push[:, None]
 
     # ------------------------------------------------------------------ acting
+    def _local_wind(self, pos: np.ndarray, size_m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(wx, wy) (N,) m/s the airspeed command corrects for (``local_wind``)."""
+        if self.local_wind == "truth":
+            return self.state.wind_at_drone_ms[:, 0], self.state.wind_at_drone_ms[:, 1]
+        if self.local_wind == "drift":
+            if self.drift_ms is None:
+                raise RuntimeError("PlanningExpert: local_wind 'drift' needs drift_ms set before actions()")
+            return self.drift_ms[:, 0], self.drift_ms[:, 1]
+        assert self._plan is not None
+        ux, uy = self._plan
+        g = ux.shape[-1]
+        fx = np.clip(pos[:, 0] / (size_m / g) - 0.5, 0.0, g - 1.0)     # cell centres at (i + 0.5) dx
+        fy = np.clip(pos[:, 1] / (size_m / g) - 0.5, 0.0, g - 1.0)
+        x0, y0 = np.minimum(fx.astype(np.int64), g - 2), np.minimum(fy.astype(np.int64), g - 2)
+        tx, ty = fx - x0, fy - y0
+        rows = np.arange(self.n)
+
+        def bilinear(f: np.ndarray) -> np.ndarray:
+            return ((1 - ty) * ((1 - tx) * f[rows, y0, x0] + tx * f[rows, y0, x0 + 1])
+                    + ty * ((1 - tx) * f[rows, y0 + 1, x0] + tx * f[rows, y0 + 1, x0 + 1]))
+        return bilinear(ux), bilinear(uy)
+
     def actions(self) -> np.ndarray:
         """(N, 3) float32 actions in [-1, 1] for the envs' current states (plans refreshed where stale)."""
         self._refresh()
@@ -271,7 +322,7 @@ class PlanningExpert:
         cos_turn = np.clip(np.sum(u1 * u2, axis=1), 0.0, 1.0)
         speed = self.top_ms * c.cruise_frac * (c.turn_slow_frac + (1.0 - c.turn_slow_frac) * cos_turn)
         speed = np.minimum(speed, self.top_ms * np.clip(dist_t / c.arrive_radius_m, 0.15, 1.0))
-        wx, wy = st.wind_at_drone_ms[:, 0], st.wind_at_drone_ms[:, 1]
+        wx, wy = self._local_wind(pos, st.district_size_m)
         vg_max = ground_speed(u1[:, 0], u1[:, 1], wx, wy, self.top_ms)
         speed = np.minimum(speed, np.maximum(0.95 * vg_max, 0.0))
         v_ground = u1 * speed[:, None] + self._repulsion(pos)

@@ -86,16 +86,18 @@ class SpectralMix(nn.Module):
     ``K`` (C, 2 * modes, modes) complex holds one learned filter per channel on the lowest ``modes`` frequencies
     of each axis (both signs along y, the non-negative ones along x of the real FFT); the 1x1 convolution mixes
     the filtered channels. It gives every cell the whole district's features at this level's resolution, where
-    the 3x3 stacks see a few cells. The 1x1 weights start at zero, so a model gains the block as an identity (a
-    trained U-Net keeps its output until fine-tuning moves it). The FFT runs in float32 (also under autocast)."""
+    the 3x3 stacks see a few cells. The filter starts as a low-pass (1 on the kept modes) and the 1x1 weights at
+    zero, so a model gains the block as an identity (a trained U-Net keeps its output until training moves it).
+    The FFT runs in float32 (also under autocast)."""
 
     def __init__(self, channels: int, modes: int) -> None:
         super().__init__()
         self.modes = int(modes)
-        scale = 1.0 / channels
-        # real and imaginary parts as 3-D tensors (a 4-D one would be re-strided by channels_last)
-        self.filt_re = nn.Parameter(scale * torch.randn(channels, 2 * self.modes, self.modes))
-        self.filt_im = nn.Parameter(scale * torch.randn(channels, 2 * self.modes, self.modes))
+        # real and imaginary parts as 3-D tensors (a 4-D one would be re-strided by channels_last). They start as
+        # the low-pass filter (1 on every kept mode) so that the 1x1 mix gets O(1) gradients from the first step
+        # (a small random start leaves a product of two small factors: measured inert in a 2-epoch fine-tune)
+        self.filt_re = nn.Parameter(torch.ones(channels, 2 * self.modes, self.modes))
+        self.filt_im = nn.Parameter(torch.zeros(channels, 2 * self.modes, self.modes))
         self.mix = nn.Conv2d(channels, channels, 1)
         nn.init.zeros_(self.mix.weight)
         if self.mix.bias is not None:
