@@ -54,6 +54,9 @@ def test_escape_specs_parse_and_refuse() -> None:
     (["--pilot", "a=checkpoints/policy.pt", "--pilot", "a=checkpoints/policy.pt"], "must differ"),
     (["--pilot", "a=checkpoints/policy.pt", "--escape", "b"], "no --pilot of that name"),
     (["--pilot", "a=checkpoints/policy.pt", "--escape", "a=bogus:1"], "unknown"),
+    (["--map-planner", "truth"], "FIELD[:LOCAL]"),
+    (["--map-planner", "surrogate:gps"], "FIELD[:LOCAL]"),
+    (["--map-planner", "surrogate", "--surrogate-checkpoint", "/nonexistent.pt"], "no such file"),
 ])
 def test_bad_pilots_are_refused(argv: list[str], msg: str, capsys: pytest.CaptureFixture[str]) -> None:
     assert main(argv) == 2
@@ -63,7 +66,8 @@ def test_bad_pilots_are_refused(argv: list[str], msg: str, capsys: pytest.Captur
 def test_quick_run_pairs_two_pilots_with_the_planner(tmp_path: Path) -> None:
     out = tmp_path / "p.json"
     res = subprocess.run([sys.executable, "-m", "benchmarks.pilots_cfd", "--quick", "--pilot",
-                          "a=checkpoints/policy.pt", "--pilot", "b=checkpoints/policy.pt", "--out", str(out)],
+                          "a=checkpoints/policy.pt", "--pilot", "b=checkpoints/policy.pt", "--map-planner", "still",
+                          "--out", str(out)],
                          cwd=REPO, capture_output=True, text=True, timeout=300)
     assert res.returncode == 0, res.stderr[-2000:]
     d = json.loads(out.read_text())
@@ -72,3 +76,5 @@ def test_quick_run_pairs_two_pilots_with_the_planner(tmp_path: Path) -> None:
     assert d["pilots"]["a"]["success_cfd"] == d["pilots"]["b"]["success_cfd"]
     assert d["pilots"]["a"]["escape"] is False
     assert 0.0 <= d["planner"]["success_cfd"] <= 1.0 and out.with_suffix(".png").is_file()
+    m = d["map_planners"]["map_still"]
+    assert m["planning_field"] == "still" and m["local_wind"] == "drift" and 0.0 <= m["success_cfd"] <= 1.0
