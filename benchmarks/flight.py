@@ -65,23 +65,26 @@ def fly_cases(pilot: str, cases: list[FlightCase], fields: list[WindField], epis
               escape: bool | dict[str, float] = False, plan_fields: list[WindField] | None = None,
               local_wind: str = "truth") -> FlightResult:
     """Fly ``pilot`` ("policy": the checkpoint's actor with its safety filter setting and the perception it was
-    trained with; "expert": the privileged planner, no filter) ``episodes_per_case`` times through each case, in its field (``fields[k]`` for
-    ``cases[k]``, m/s). Deterministic actions; no retries (a timeout is a failure). ``escape``: the policy flies
+    trained with; "expert": the privileged planner, no filter; "hybrid": the policy handing stuck drones to the
+    map-informed planner, trainer/hybrid.py) ``episodes_per_case`` times through each case, in its field
+    (``fields[k]`` for ``cases[k]``, m/s). Deterministic actions; no retries (a timeout is a failure). ``escape``: the policy flies
     with the stuck recovery on (trainer/escape.py; inside its filter); a dict turns it on with these
     ``ShieldConfig.escape_<key>`` settings (``{"detour_s": 6.0}``), :func:`escape_settings` checks the keys.
     ``plan_fields`` (one per case) / ``local_wind``: the planner plans in these fields instead of the flown ones
-    and corrects for this local wind (trainer/expert.py: the map-informed planner)."""
+    and corrects for this local wind (trainer/expert.py: the map-informed planner; the hybrid's planner too)."""
     from sim_server.wind import PerEnvFieldWind
     from trainer.curriculum import PhaseTask
     from trainer.envs import make_env, make_sim_config, sim_task
     from trainer.evaluate import ExpertPilot, load_actor, run_mode, shield_config, trained_perception
     from trainer.shield import ShieldedEnv
 
-    if pilot not in ("policy", "expert"):
-        raise ValueError(f"fly_cases: pilot must be 'policy' or 'expert', got {pilot!r}")
-    if plan_fields is not None and (pilot != "expert" or len(plan_fields) != len(cases)):
-        raise ValueError(f"fly_cases: plan_fields are for the expert pilot, one per case ({len(plan_fields)} for "
-                         f"{len(cases)} cases, pilot {pilot!r})")
+    if pilot not in ("policy", "expert", "hybrid"):
+        raise ValueError(f"fly_cases: pilot must be 'policy', 'expert' or 'hybrid', got {pilot!r}")
+    if plan_fields is not None and (pilot == "policy" or len(plan_fields) != len(cases)):
+        raise ValueError(f"fly_cases: plan_fields are for the expert and hybrid pilots, one per case "
+                         f"({len(plan_fields)} for {len(cases)} cases, pilot {pilot!r})")
+    if pilot == "hybrid" and plan_fields is None:
+        raise ValueError("fly_cases: the hybrid pilot needs plan_fields (its planner's map-informed field)")
     if len(cases) != len(fields) or not cases:
         raise ValueError(f"fly_cases: need one field per case and at least one case ({len(cases)} cases, "
                          f"{len(fields)} fields)")
@@ -94,7 +97,7 @@ def fly_cases(pilot: str, cases: list[FlightCase], fields: list[WindField], epis
         env_fields = [f for f in fields for _ in range(e)]
         task = PhaseTask("random", False, False, (1.3, 20.0))   # any windy mode: each env flies its own field
         # a policy sees what it was trained with (oracle boxes, or the front camera's); the planner needs none
-        mode = trained_perception(checkpoint) if pilot == "policy" else "oracle"
+        mode = trained_perception(checkpoint) if pilot != "expert" else "oracle"
         extra = {"perception": {"mode": mode}} if mode != "oracle" else {}
         sim_cfg = make_sim_config(n, seed, task, wind_source="none", env_layout_files=env_files, **extra)
         if max_episode_s is not None:
@@ -104,12 +107,21 @@ def fly_cases(pilot: str, cases: list[FlightCase], fields: list[WindField], epis
             st = env.privileged()
             starts, targets = st.start_w_m.copy(), st.target_w_m.copy()
             cfg = None
+            plan = None if plan_fields is None else [(f.ux, f.uy) for f in plan_fields for _ in range(e)]
             if pilot == "expert":
-                plan = None if plan_fields is None else [(f.ux, f.uy) for f in plan_fields for _ in range(e)]
                 actor: Any = ExpertPilot(env, plan_fields=plan, local_wind=local_wind)
             else:
                 actor, cfg = load_actor(checkpoint, env.get_observations())
-            shield = shield_config("config", cfg, "on" if escape is not False and pilot == "policy" else "config")
+                if pilot == "hybrid":
+                    from trainer.hybrid import HybridPilot
+
+                    sh = cfg.shield if cfg is not None else None
+                    actor = HybridPilot(actor, ExpertPilot(env, plan_fields=plan, local_wind=local_wind), n,
+                                        env.cfg.control_hz, window_s=sh.escape_window_s if sh else 10.0,
+                                        min_progress_m=sh.escape_progress_m if sh else 5.0,
+                                        top_airspeed_ms=float(env.cfg.drone.top_airspeed_ms),
+                                        max_climb_ms=float(env.cfg.drone.max_climb_ms))
+            shield = shield_config("config", cfg, "on" if escape is not False and pilot == "policy" else "off")
             if isinstance(escape, dict) and pilot == "policy":
                 shield = dataclasses.replace(shield, **escape_settings(escape))
             if shield.enabled:

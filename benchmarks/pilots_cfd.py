@@ -50,6 +50,8 @@ class PilotsConfig:
                                       # planning field), LOCAL the wind it corrects for: "drift" (measured, default)
                                       # or "plan" (its own field at its position)
     surrogate_checkpoint: str = "checkpoints/wind_surrogate.pt"
+    hybrid_pilots: tuple[str, ...] = ()   # names of the pilots flown as trainer/hybrid.py (stuck -> map planner)
+    hybrid_planner: str = "surrogate"     # the hybrid's map-informed planner, FIELD[:LOCAL] as map_planners
     n_boot: int = 2000
     quick: bool = False
 
@@ -136,13 +138,22 @@ def run(cfg: PilotsConfig, out_path: Path) -> dict[str, Any]:
     for name, ckpt in cfg.pilots:
         over = dict(dict(cfg.escape_overrides).get(name, ()))
         esc: bool | dict[str, float] = over if over else name in cfg.escape_pilots
-        res = fly_cases("policy", cases, fields, cfg.episodes, cfg.seed, ckpt, desc=f"{name} in cfd", escape=esc)
+        hyb: dict[str, Any] = {}
+        if name in cfg.hybrid_pilots:
+            src, local = parse_map_planner(cfg.hybrid_planner)
+            hyb = {"plan_fields": _plan_fields(src, cases, items, cfg), "local_wind": local}
+        kind = "hybrid" if hyb else "policy"
+        res = fly_cases(kind, cases, fields, cfg.episodes, cfg.seed, ckpt, desc=f"{name} in cfd", escape=esc, **hyb)
         if not (np.array_equal(res.starts_m, planner.starts_m) and np.array_equal(res.targets_m, planner.targets_m)):
             raise RuntimeError(f"pilots_cfd: {name}'s start/target pairs differ from the planner's; not paired")
-        man_res = fly_cases("policy", man_cases, man_fields, cfg.manhattan_episodes, cfg.seed, ckpt,
-                            desc=f"{name} manhattan", escape=esc)
+        if hyb:
+            hyb["plan_fields"] = _plan_fields(parse_map_planner(cfg.hybrid_planner)[0], man_cases, man, cfg)
+        man_res = fly_cases(kind, man_cases, man_fields, cfg.manhattan_episodes, cfg.seed, ckpt,
+                            desc=f"{name} manhattan", escape=esc, **hyb)
         s = pilot_summary(res.records, planner.records, cfg.speeds_ms)
         s["checkpoint"], s["escape"] = ckpt, esc is not False
+        if hyb:
+            s["hybrid_planner"] = cfg.hybrid_planner
         if over:
             s["escape_settings"] = escape_settings(over)
         s["manhattan"] = {fc.name.removeprefix("manhattan_"): rates(
@@ -171,7 +182,9 @@ def run(cfg: PilotsConfig, out_path: Path) -> dict[str, Any]:
                 "wall_s": time.monotonic() - t0,
                 "command": "python -m benchmarks.pilots_cfd " + " ".join(f"--pilot {n}={c}" for n, c in cfg.pilots)
                 + "".join(f" --escape {_escape_spec(n, cfg)}" for n in cfg.escape_pilots)
-                + "".join(f" --map-planner {m}" for m in cfg.map_planners) + f" --split {cfg.split}"})
+                + "".join(f" --map-planner {m}" for m in cfg.map_planners)
+                + "".join(f" --hybrid {n}" for n in cfg.hybrid_pilots)
+                + (f" --hybrid-planner {cfg.hybrid_planner}" if cfg.hybrid_pilots else "") + f" --split {cfg.split}"})
     out_path.parent.mkdir(parents=True, exist_ok=True)
     tmp = out_path.with_suffix(".json.tmp")
     tmp.write_text(json.dumps(json_safe(out), indent=1))
@@ -266,6 +279,11 @@ def main(argv: list[str] | None = None) -> int:
                     help="also fly the map-informed planner (repeat for several): FIELD surrogate (it plans in the "
                          "wind server's prediction) or still (in still air); it flies in the OpenFOAM truth and "
                          "corrects for LOCAL: drift (the drift it measures, default) or plan (its field)")
+    ap.add_argument("--hybrid", action="append", default=[], metavar="NAME",
+                    help="fly pilot NAME as the hybrid (trainer/hybrid.py): a stuck drone is handed to the "
+                         "map-informed planner for the rest of its episode (repeat for several)")
+    ap.add_argument("--hybrid-planner", default=PilotsConfig.hybrid_planner, metavar="FIELD[:LOCAL]",
+                    help="the hybrid's planner, as --map-planner")
     ap.add_argument("--surrogate-checkpoint", default=PilotsConfig.surrogate_checkpoint,
                     help="the wind server's model for --map-planner surrogate")
     ap.add_argument("--quick", action="store_true", help="one test layout, one Manhattan case (CI)")
@@ -289,9 +307,9 @@ def main(argv: list[str] | None = None) -> int:
     except ValueError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
-    unknown = sorted({n for n, _ in escapes} - {n for n, _ in pilots})
+    unknown = sorted(({n for n, _ in escapes} | set(a.hybrid)) - {n for n, _ in pilots})
     if unknown:
-        print(f"error: --escape {unknown}: no --pilot of that name", file=sys.stderr)
+        print(f"error: --escape / --hybrid {unknown}: no --pilot of that name", file=sys.stderr)
         return 2
     speeds = tuple(float(v) for v in a.speeds.split(",")) if a.speeds else ((10.5,) if a.quick else
                                                                             PilotsConfig.speeds_ms)
@@ -300,9 +318,16 @@ def main(argv: list[str] | None = None) -> int:
                        episodes=a.episodes or (2 if a.quick else PilotsConfig.episodes),
                        manhattan_episodes=a.manhattan_episodes or (2 if a.quick else PilotsConfig.manhattan_episodes),
                        split=a.split, quick=a.quick, map_planners=tuple(dict.fromkeys(a.map_planner)),
-                       surrogate_checkpoint=a.surrogate_checkpoint)
+                       surrogate_checkpoint=a.surrogate_checkpoint, hybrid_pilots=tuple(dict.fromkeys(a.hybrid)),
+                       hybrid_planner=a.hybrid_planner)
+    both = sorted(set(cfg.hybrid_pilots) & set(cfg.escape_pilots))
+    if both:
+        print(f"error: {both}: a pilot flies either --escape or --hybrid, not both", file=sys.stderr)
+        return 2
     try:
         srcs = {parse_map_planner(m)[0] for m in cfg.map_planners}
+        if cfg.hybrid_pilots:
+            srcs.add(parse_map_planner(cfg.hybrid_planner)[0])
     except ValueError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2

@@ -57,6 +57,7 @@ class StuckEscape:
         self.dir = torch.zeros(num_envs, 2)                     # the running detour's unit airspeed direction
         self._t = 0
         self.triggered = torch.zeros(num_envs, dtype=torch.long)   # manoeuvres started this episode (diagnostics)
+        self.stuck = torch.zeros(num_envs, dtype=torch.bool)       # the stuck test of the last call (HybridPilot)
 
     def clear(self, env_ids: torch.Tensor) -> None:
         """Forget the episodes of ``env_ids`` (their next step is a new episode's first)."""
@@ -77,6 +78,7 @@ class StuckEscape:
         policy = self.mode == POLICY
         self.filled = torch.where(policy, self.filled + 1, self.filled)
         stuck = policy & (self.filled > self.window) & (past - d < self.min_progress_m)
+        self.stuck = stuck
         terminal = stuck & (d < self.terminal_m)
         detour = stuck & ~terminal & (self.detour_steps > 0)
         self.mode[terminal] = TERMINAL
