@@ -63,7 +63,7 @@ def fly_cases(pilot: str, cases: list[FlightCase], fields: list[WindField], epis
               checkpoint: str = "checkpoints/policy.pt", max_episode_s: float | None = None,
               plot_envs: set[int] | None = None, desc: str = "fly",
               escape: bool | dict[str, float] = False, plan_fields: list[WindField] | None = None,
-              local_wind: str = "truth") -> FlightResult:
+              local_wind: str = "truth", planner_filter: bool = False) -> FlightResult:
     """Fly ``pilot`` ("policy": the checkpoint's actor with its safety filter setting and the perception it was
     trained with; "expert": the privileged planner, no filter; "hybrid": the policy handing stuck drones to the
     map-informed planner, trainer/hybrid.py) ``episodes_per_case`` times through each case, in its field
@@ -71,7 +71,8 @@ def fly_cases(pilot: str, cases: list[FlightCase], fields: list[WindField], epis
     with the stuck recovery on (trainer/escape.py; inside its filter); a dict turns it on with these
     ``ShieldConfig.escape_<key>`` settings (``{"detour_s": 6.0}``), :func:`escape_settings` checks the keys.
     ``plan_fields`` (one per case) / ``local_wind``: the planner plans in these fields instead of the flown ones
-    and corrects for this local wind (trainer/expert.py: the map-informed planner; the hybrid's planner too)."""
+    and corrects for this local wind (trainer/expert.py: the map-informed planner; the hybrid's planner too).
+    ``planner_filter``: the expert flies through the safety filter (trainer/shield.py, default settings) too."""
     from sim_server.wind import PerEnvFieldWind
     from trainer.curriculum import PhaseTask
     from trainer.envs import make_env, make_sim_config, sim_task
@@ -124,6 +125,8 @@ def fly_cases(pilot: str, cases: list[FlightCase], fields: list[WindField], epis
             shield = shield_config("config", cfg, "on" if escape is not False and pilot == "policy" else "off")
             if isinstance(escape, dict) and pilot == "policy":
                 shield = dataclasses.replace(shield, **escape_settings(escape))
+            if planner_filter and pilot == "expert":
+                shield = dataclasses.replace(shield, enabled=True)
             if shield.enabled:
                 env = ShieldedEnv(env, shield)
             max_steps = 3 * int(env.max_episode_length) + 10

@@ -46,9 +46,10 @@ class PilotsConfig:
     manhattan_episodes: int = 25
     seed: int = 11                    # benchmarks.validation's
     split: str = "test"               # "test" (report) or "val" (the surrogate's validation layouts: to choose)
-    map_planners: tuple[str, ...] = ()   # map-informed planners, "FIELD[:LOCAL]": FIELD "surrogate" or "still" (the
-                                      # planning field), LOCAL the wind it corrects for: "drift" (measured, default)
-                                      # or "plan" (its own field at its position)
+    map_planners: tuple[str, ...] = ()   # map-informed planners, "FIELD[:LOCAL][:filter]": FIELD "surrogate" or
+                                      # "still" (the planning field), LOCAL the wind it corrects for: "drift"
+                                      # (measured, default) or "plan" (its own field at its position); "filter":
+                                      # through the safety filter
     surrogate_checkpoint: str = "checkpoints/wind_surrogate.pt"
     hybrid_pilots: tuple[str, ...] = ()   # names of the pilots flown as trainer/hybrid.py (stuck -> map planner)
     hybrid_planner: str = "surrogate"     # the hybrid's map-informed planner, FIELD[:LOCAL] as map_planners
@@ -131,16 +132,16 @@ def run(cfg: PilotsConfig, out_path: Path) -> dict[str, Any]:
     base: list[dict[str, Any]] | None = None
     maps = {}
     for spec in cfg.map_planners:
-        src, local = parse_map_planner(spec)
+        src, local, filt = parse_map_planner(spec)
         maps[spec] = fly_cases("expert", cases, fields, cfg.episodes, cfg.seed, first_ckpt,
                                desc=f"map planner ({spec})", plan_fields=_plan_fields(src, cases, items, cfg),
-                               local_wind=local).records
+                               local_wind=local, planner_filter=filt).records
     for name, ckpt in cfg.pilots:
         over = dict(dict(cfg.escape_overrides).get(name, ()))
         esc: bool | dict[str, float] = over if over else name in cfg.escape_pilots
         hyb: dict[str, Any] = {}
         if name in cfg.hybrid_pilots:
-            src, local = parse_map_planner(cfg.hybrid_planner)
+            src, local, _ = parse_map_planner(cfg.hybrid_planner)
             hyb = {"plan_fields": _plan_fields(src, cases, items, cfg), "local_wind": local}
         kind = "hybrid" if hyb else "policy"
         res = fly_cases(kind, cases, fields, cfg.episodes, cfg.seed, ckpt, desc=f"{name} in cfd", escape=esc, **hyb)
@@ -170,13 +171,13 @@ def run(cfg: PilotsConfig, out_path: Path) -> dict[str, Any]:
         out["pilots"][name] = s
     out["map_planners"] = {}
     for spec, recs in maps.items():
-        src, local = parse_map_planner(spec)
+        src, local, filt = parse_map_planner(spec)
         s = pilot_summary(recs, planner.records, cfg.speeds_ms)
         assert base is not None
         pt, lo, hi = paired_gap(recs, base, "success", cfg.n_boot, cfg.seed)
-        s.update({"planning_field": src, "local_wind": local, "success_gap_vs_baseline": pt,
+        s.update({"planning_field": src, "local_wind": local, "safety_filter": filt, "success_gap_vs_baseline": pt,
                   "success_gap_vs_baseline_ci95": [lo, hi], "outcomes_vs_baseline": outcome_transitions(recs, base)})
-        out["map_planners"][f"map_{src}" + ("" if local == "drift" else f"_{local}")] = s
+        out["map_planners"][f"map_{src}" + ("" if local == "drift" else f"_{local}") + ("_filter" if filt else "")] = s
     out.update({"baseline": cfg.pilots[0][0], "split": cfg.split, "test_layouts": len({fc.group for fc in cases}),
                 "episodes_per_pilot": len(cases) * cfg.episodes, "config": asdict(cfg),
                 "wall_s": time.monotonic() - t0,
@@ -193,14 +194,17 @@ def run(cfg: PilotsConfig, out_path: Path) -> dict[str, Any]:
     return out
 
 
-def parse_map_planner(spec: str) -> tuple[str, str]:
-    """``"surrogate"`` / ``"still:plan"`` -> (planning field, local wind); raises ValueError."""
-    src, _, local = spec.partition(":")
-    local = local or "drift"
-    if src not in ("surrogate", "still") or local not in ("drift", "plan"):
-        raise ValueError(f"--map-planner {spec!r}: expected FIELD[:LOCAL] with FIELD surrogate or still and LOCAL "
-                         "drift or plan")
-    return src, local
+def parse_map_planner(spec: str) -> tuple[str, str, bool]:
+    """``"surrogate"`` / ``"still:plan"`` / ``"surrogate:plan:filter"`` -> (planning field, local wind, through
+    the safety filter); raises ValueError."""
+    parts = spec.split(":")
+    src, local = parts[0], (parts[1] if len(parts) > 1 else "drift")
+    filt = len(parts) > 2 and parts[2] == "filter"
+    if src not in ("surrogate", "still") or local not in ("drift", "plan") or len(parts) > 3 \
+            or (len(parts) == 3 and not filt):
+        raise ValueError(f"--map-planner {spec!r}: expected FIELD[:LOCAL][:filter] with FIELD surrogate or still "
+                         "and LOCAL drift or plan")
+    return src, local, filt
 
 
 def _plan_fields(src: str, cases: list[FlightCase], items: list[tuple[FlightCase, Any]], cfg: PilotsConfig,
@@ -278,12 +282,13 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--map-planner", action="append", default=[], metavar="FIELD[:LOCAL]",
                     help="also fly the map-informed planner (repeat for several): FIELD surrogate (it plans in the "
                          "wind server's prediction) or still (in still air); it flies in the OpenFOAM truth and "
-                         "corrects for LOCAL: drift (the drift it measures, default) or plan (its field)")
+                         "corrects for LOCAL: drift (the drift it measures, default) or plan (its field); a third "
+                         "part 'filter' flies it through the safety filter")
     ap.add_argument("--hybrid", action="append", default=[], metavar="NAME",
                     help="fly pilot NAME as the hybrid (trainer/hybrid.py): a stuck drone is handed to the "
                          "map-informed planner for the rest of its episode (repeat for several)")
     ap.add_argument("--hybrid-planner", default=PilotsConfig.hybrid_planner, metavar="FIELD[:LOCAL]",
-                    help="the hybrid's planner, as --map-planner")
+                    help="the hybrid's planner, as --map-planner (it always flies through the policy's filter)")
     ap.add_argument("--surrogate-checkpoint", default=PilotsConfig.surrogate_checkpoint,
                     help="the wind server's model for --map-planner surrogate")
     ap.add_argument("--quick", action="store_true", help="one test layout, one Manhattan case (CI)")
