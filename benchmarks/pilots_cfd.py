@@ -13,9 +13,11 @@ The cases and seeds are ``benchmarks.validation``'s (so ``policy_success_cfd`` t
 ``success_feasible_cfd`` (success on the episodes the planner wins in the same field), by inlet speed, the four
 Manhattan cases, and its paired difference to the FIRST pilot (the baseline) with a 95 % bootstrap interval over
 layouts, and how its outcomes moved episode by episode (``outcomes_vs_baseline``: "timeout->success": n, ...).
-``--map-planner surrogate|still`` also flies the planner as a non-privileged, map-informed pilot: it plans in the
-wind server's prediction of each case (or in still air) and corrects for the drift it measures, while the drone
-flies in the OpenFOAM truth (``map_planners`` in the JSON, paired against the baseline pilot too).
+``--map-planner FIELD[:LOCAL][:filter]`` also flies the planner as a non-privileged, map-informed pilot: it plans
+in the wind server's prediction of each case (or the analytic model's, the inlet wind everywhere, still air) and
+corrects for the drift it measures or for its own field, while the drone flies in the OpenFOAM truth
+(``map_planners`` in the JSON, paired against the baseline pilot too); ``--hybrid NAME`` flies a policy that hands
+a stuck drone to such a planner (trainer/hybrid.py).
 Writes the JSON and a PNG beside it (success by inlet speed).
 """
 
@@ -194,32 +196,43 @@ def run(cfg: PilotsConfig, out_path: Path) -> dict[str, Any]:
     return out
 
 
+PLAN_FIELDS = ("surrogate", "analytic", "uniform", "still")   # the map-informed planner's planning fields
+
+
 def parse_map_planner(spec: str) -> tuple[str, str, bool]:
     """``"surrogate"`` / ``"still:plan"`` / ``"surrogate:plan:filter"`` -> (planning field, local wind, through
     the safety filter); raises ValueError."""
     parts = spec.split(":")
     src, local = parts[0], (parts[1] if len(parts) > 1 else "drift")
     filt = len(parts) > 2 and parts[2] == "filter"
-    if src not in ("surrogate", "still") or local not in ("drift", "plan") or len(parts) > 3 \
-            or (len(parts) == 3 and not filt):
-        raise ValueError(f"--map-planner {spec!r}: expected FIELD[:LOCAL][:filter] with FIELD surrogate or still "
-                         "and LOCAL drift or plan")
+    if src not in PLAN_FIELDS or local not in ("drift", "plan") or len(parts) > 3 or (len(parts) == 3 and not filt):
+        raise ValueError(f"--map-planner {spec!r}: expected FIELD[:LOCAL][:filter] with FIELD one of "
+                         f"{', '.join(PLAN_FIELDS)} and LOCAL drift or plan")
     return src, local, filt
 
 
 def _plan_fields(src: str, cases: list[FlightCase], items: list[tuple[FlightCase, Any]], cfg: PilotsConfig,
                  ) -> list[Any]:
-    """The map-informed planner's planning field per case: the surrogate's prediction, or still air (m/s)."""
+    """The map-informed planner's planning field per case (m/s): the wind server's surrogate, the analytic model
+    (wind_server/baselines/analytic.py), the inlet wind everywhere ("uniform": all a drone measures at take-off)
+    or still air."""
     from protocol.layout import WindCondition
     from protocol.schemas import WindField
 
     if src == "still":
         return [WindField(np.zeros_like(c.ux), np.zeros_like(c.uy), c.layout.district_size_m / c.ux.shape[0])
                 for _, c in items]
+    winds = [WindCondition(fc.angle_deg, fc.speed_ms) for fc in cases]
+    if src == "analytic":
+        from wind_server.baselines.analytic import analytic_field
+        return [analytic_field(fc.layout, w) for fc, w in zip(cases, winds)]
+    if src == "uniform":
+        from wind_server.baselines.uniform import uniform_field
+        return [uniform_field(fc.layout, w) for fc, w in zip(cases, winds)]
     from wind_server.surrogate.inference import Surrogate
 
     model = Surrogate.load(cfg.surrogate_checkpoint, threads=1, precision="fp32")
-    return [model.predict([fc.layout], [WindCondition(fc.angle_deg, fc.speed_ms)])[0] for fc in cases]
+    return [model.predict([fc.layout], [w])[0] for fc, w in zip(cases, winds)]
 
 
 def _escape_spec(name: str, cfg: PilotsConfig) -> str:
@@ -281,7 +294,7 @@ def main(argv: list[str] | None = None) -> int:
                     help="test: the layouts to report on; val: the surrogate's validation layouts, to choose settings")
     ap.add_argument("--map-planner", action="append", default=[], metavar="FIELD[:LOCAL]",
                     help="also fly the map-informed planner (repeat for several): FIELD surrogate (it plans in the "
-                         "wind server's prediction) or still (in still air); it flies in the OpenFOAM truth and "
+                         "wind server's prediction), analytic, uniform (the inlet wind everywhere) or still; it flies in the OpenFOAM truth and "
                          "corrects for LOCAL: drift (the drift it measures, default) or plan (its field); a third "
                          "part 'filter' flies it through the safety filter")
     ap.add_argument("--hybrid", action="append", default=[], metavar="NAME",
