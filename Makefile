@@ -9,7 +9,7 @@ WIND_MODEL ?= surrogate
 TRAIN_ARGS ?=
 EVAL_ARGS ?= --episodes 200 --seed 7 --wind surrogate --out results/eval --plots 10
 
-.PHONY: setup system-deps up up-quick down test test-all lint bench bench-quick eval clean-run help
+.PHONY: setup system-deps up up-quick down test test-all lint bench bench-quick eval eval-cfd clean-run help
 
 help:  ## list targets
 	@grep -E '^[a-z-]+:.*##' $(MAKEFILE_LIST) | sed 's/:.*##/\t/'
@@ -54,6 +54,12 @@ eval: setup  ## evaluate the shipped policy alone (results/eval) and with the st
 	$(PY) -m trainer.evaluate --checkpoint checkpoints/policy.pt $(EVAL_ARGS)
 	$(PY) -m trainer.evaluate --checkpoint checkpoints/policy.pt --episodes 200 --seed 7 --wind surrogate --escape on --plots 4 --out results/eval_escape
 	$(PY) -m trainer.plots --logdir checkpoints/policy_train_log.jsonl --out results/eval/learning_curve.png
+
+eval-cfd: setup  ## the pilots in OpenFOAM wind on the 40 test layouts (~40 min): policy, + recovery, hybrid, map planners
+	$(PY) -m benchmarks.pilots_cfd --pilot shipped=checkpoints/policy.pt --pilot escape=checkpoints/policy.pt \
+	  --pilot hybrid=checkpoints/policy.pt --escape escape --hybrid hybrid --hybrid-planner surrogate:plan \
+	  --map-planner surrogate:plan --map-planner surrogate:plan:filter --map-planner still --map-planner still:plan \
+	  --manhattan-episodes 5 --out results/pilots_cfd_map.json
 
 clean-run:  ## remove pid files and logs of local services
 	rm -rf .run

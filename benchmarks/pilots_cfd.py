@@ -132,12 +132,16 @@ def run(cfg: PilotsConfig, out_path: Path) -> dict[str, Any]:
     out["planner"]["manhattan"] = {fc.name.removeprefix("manhattan_"): rates(
         [r for r in planner_man.records if r["case"] == fc.name])["success_rate"] for fc in man_cases}
     base: list[dict[str, Any]] | None = None
-    maps = {}
+    maps, maps_man = {}, {}
     for spec in cfg.map_planners:
         src, local, filt = parse_map_planner(spec)
         maps[spec] = fly_cases("expert", cases, fields, cfg.episodes, cfg.seed, first_ckpt,
                                desc=f"map planner ({spec})", plan_fields=_plan_fields(src, cases, items, cfg),
                                local_wind=local, planner_filter=filt).records
+        maps_man[spec] = fly_cases("expert", man_cases, man_fields, cfg.manhattan_episodes, cfg.seed, first_ckpt,
+                                   desc=f"map planner ({spec}) manhattan",
+                                   plan_fields=_plan_fields(src, man_cases, man, cfg), local_wind=local,
+                                   planner_filter=filt).records
     for name, ckpt in cfg.pilots:
         over = dict(dict(cfg.escape_overrides).get(name, ()))
         esc: bool | dict[str, float] = over if over else name in cfg.escape_pilots
@@ -178,7 +182,9 @@ def run(cfg: PilotsConfig, out_path: Path) -> dict[str, Any]:
         assert base is not None
         pt, lo, hi = paired_gap(recs, base, "success", cfg.n_boot, cfg.seed)
         s.update({"planning_field": src, "local_wind": local, "safety_filter": filt, "success_gap_vs_baseline": pt,
-                  "success_gap_vs_baseline_ci95": [lo, hi], "outcomes_vs_baseline": outcome_transitions(recs, base)})
+                  "success_gap_vs_baseline_ci95": [lo, hi], "outcomes_vs_baseline": outcome_transitions(recs, base),
+                  "manhattan": {fc.name.removeprefix("manhattan_"): rates(
+                      [r for r in maps_man[spec] if r["case"] == fc.name])["success_rate"] for fc in man_cases}})
         out["map_planners"][f"map_{src}" + ("" if local == "drift" else f"_{local}") + ("_filter" if filt else "")] = s
     out.update({"baseline": cfg.pilots[0][0], "split": cfg.split, "test_layouts": len({fc.group for fc in cases}),
                 "episodes_per_pilot": len(cases) * cfg.episodes, "config": asdict(cfg),

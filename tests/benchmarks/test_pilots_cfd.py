@@ -82,3 +82,4 @@ def test_quick_run_pairs_two_pilots_with_the_planner(tmp_path: Path) -> None:
     assert 0.0 <= d["planner"]["success_cfd"] <= 1.0 and out.with_suffix(".png").is_file()
     m = d["map_planners"]["map_still"]
     assert m["planning_field"] == "still" and m["local_wind"] == "drift" and 0.0 <= m["success_cfd"] <= 1.0
+    assert len(m["manhattan"]) == 1
