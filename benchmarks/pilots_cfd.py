@@ -202,7 +202,8 @@ def run(cfg: PilotsConfig, out_path: Path) -> dict[str, Any]:
     return out
 
 
-PLAN_FIELDS = ("surrogate", "analytic", "uniform", "still")   # the map-informed planner's planning fields
+PLAN_FIELDS = ("surrogate", "analytic", "uniform", "still", "truth")   # the map planner's planning fields ("truth":
+                                                                        # the flown OpenFOAM field, a reference)
 
 
 def parse_map_planner(spec: str) -> tuple[str, str, bool]:
@@ -221,10 +222,12 @@ def _plan_fields(src: str, cases: list[FlightCase], items: list[tuple[FlightCase
                  ) -> list[Any]:
     """The map-informed planner's planning field per case (m/s): the wind server's surrogate, the analytic model
     (wind_server/baselines/analytic.py), the inlet wind everywhere ("uniform": all a drone measures at take-off)
-    or still air."""
+    or still air; "truth" is the flown OpenFOAM field itself (with local wind "plan": privileged, a reference)."""
     from protocol.layout import WindCondition
     from protocol.schemas import WindField
 
+    if src == "truth":
+        return [cfd_field(fc, c) for fc, c in items]
     if src == "still":
         return [WindField(np.zeros_like(c.ux), np.zeros_like(c.uy), c.layout.district_size_m / c.ux.shape[0])
                 for _, c in items]
@@ -300,7 +303,8 @@ def main(argv: list[str] | None = None) -> int:
                     help="test: the layouts to report on; val: the surrogate's validation layouts, to choose settings")
     ap.add_argument("--map-planner", action="append", default=[], metavar="FIELD[:LOCAL]",
                     help="also fly the map-informed planner (repeat for several): FIELD surrogate (it plans in the "
-                         "wind server's prediction), analytic, uniform (the inlet wind everywhere) or still; it flies in the OpenFOAM truth and "
+                         "wind server's prediction), analytic, uniform (the inlet wind everywhere), still or truth (the "
+                         "flown field: a privileged reference); it flies in the OpenFOAM truth and "
                          "corrects for LOCAL: drift (the drift it measures, default) or plan (its field); a third "
                          "part 'filter' flies it through the safety filter")
     ap.add_argument("--hybrid", action="append", default=[], metavar="NAME",
