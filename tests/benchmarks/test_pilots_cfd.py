@@ -57,7 +57,7 @@ def test_escape_specs_parse_and_refuse() -> None:
     (["--pilot", "a=checkpoints/policy.pt", "--hybrid", "b"], "no --pilot of that name"),
     (["--pilot", "a=checkpoints/policy.pt", "--hybrid", "a", "--escape", "a"], "not both"),
     (["--pilot", "a=checkpoints/policy.pt", "--hybrid", "a", "--hybrid-planner", "x"], "FIELD[:LOCAL]"),
-    (["--map-planner", "truth"], "FIELD[:LOCAL]"),
+    (["--map-planner", "gps"], "FIELD[:LOCAL]"),
     (["--map-planner", "still:plan:fast"], "FIELD[:LOCAL]"),
     (["--map-planner", "surrogate:gps"], "FIELD[:LOCAL]"),
     (["--map-planner", "surrogate", "--surrogate-checkpoint", "/nonexistent.pt"], "no such file"),
