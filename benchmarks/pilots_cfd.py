@@ -273,7 +273,7 @@ def _plot(out: dict[str, Any], path: Path) -> None:
     speeds = list(out["planner"]["by_speed"])
     names = ["planner"] + list(out["pilots"]) + list(out.get("map_planners", {}))
     rows = [out["planner"]] + list(out["pilots"].values()) + list(out.get("map_planners", {}).values())
-    fig, ax = plt.subplots(figsize=(7.5, 3.8))
+    fig, ax = plt.subplots(figsize=(7.5 + (2.5 if len(names) > 4 else 0.0), 3.8))
     w = 0.8 / len(names)
     x = np.arange(len(speeds) + 1)
     for k, (name, s) in enumerate(zip(names, rows)):
@@ -283,7 +283,10 @@ def _plot(out: dict[str, Any], path: Path) -> None:
     ax.set_ylim(0, 1.05)
     ax.set_ylabel("success in OpenFOAM wind")
     ax.set_title(f"{out['test_layouts']} unseen test layouts, {out['episodes_per_pilot']} paired episodes per pilot")
-    ax.legend(fontsize=8, loc="lower left")
+    if len(names) > 4:    # many pilots: the legend beside the axes, not over the bars
+        ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0))
+    else:
+        ax.legend(fontsize=8, loc="lower left")
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
