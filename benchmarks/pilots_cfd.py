@@ -193,7 +193,8 @@ def run(cfg: PilotsConfig, out_path: Path) -> dict[str, Any]:
                 + "".join(f" --escape {_escape_spec(n, cfg)}" for n in cfg.escape_pilots)
                 + "".join(f" --map-planner {m}" for m in cfg.map_planners)
                 + "".join(f" --hybrid {n}" for n in cfg.hybrid_pilots)
-                + (f" --hybrid-planner {cfg.hybrid_planner}" if cfg.hybrid_pilots else "") + f" --split {cfg.split}"})
+                + (f" --hybrid-planner {cfg.hybrid_planner}" if cfg.hybrid_pilots else "")
+                + f" --split {cfg.split} --seed {cfg.seed}"})
     out_path.parent.mkdir(parents=True, exist_ok=True)
     tmp = out_path.with_suffix(".json.tmp")
     tmp.write_text(json.dumps(json_safe(out), indent=1))
@@ -317,6 +318,8 @@ def main(argv: list[str] | None = None) -> int:
                     help="the hybrid's planner, as --map-planner (it always flies through the policy's filter)")
     ap.add_argument("--surrogate-checkpoint", default=PilotsConfig.surrogate_checkpoint,
                     help="the wind server's model for --map-planner surrogate")
+    ap.add_argument("--seed", type=int, default=PilotsConfig.seed,
+                    help="sim seed of the start/target pairs (default: benchmarks.validation's)")
     ap.add_argument("--quick", action="store_true", help="one test layout, one Manhattan case (CI)")
     ap.add_argument("--out", default=str(ROOT / "results" / "pilots_cfd.json"))
     a = ap.parse_args(argv)
@@ -348,7 +351,7 @@ def main(argv: list[str] | None = None) -> int:
                        escape_overrides=tuple((n, o) for n, o in escapes if o), speeds_ms=speeds,
                        episodes=a.episodes or (2 if a.quick else PilotsConfig.episodes),
                        manhattan_episodes=a.manhattan_episodes or (2 if a.quick else PilotsConfig.manhattan_episodes),
-                       split=a.split, quick=a.quick, map_planners=tuple(dict.fromkeys(a.map_planner)),
+                       split=a.split, quick=a.quick, seed=a.seed, map_planners=tuple(dict.fromkeys(a.map_planner)),
                        surrogate_checkpoint=a.surrogate_checkpoint, hybrid_pilots=tuple(dict.fromkeys(a.hybrid)),
                        hybrid_planner=a.hybrid_planner)
     both = sorted(set(cfg.hybrid_pilots) & set(cfg.escape_pilots))
