@@ -55,7 +55,7 @@ eval: setup  ## evaluate the shipped policy alone (results/eval) and with the st
 	$(PY) -m trainer.evaluate --checkpoint checkpoints/policy.pt --episodes 200 --seed 7 --wind surrogate --escape on --plots 4 --out results/eval_escape
 	$(PY) -m trainer.plots --logdir checkpoints/policy_train_log.jsonl --out results/eval/learning_curve.png
 
-eval-cfd: setup  ## the pilots in OpenFOAM wind on the 40 test layouts (~40 min): policy, + recovery, hybrid, map planners
+eval-cfd: setup  ## the pilots in OpenFOAM wind on the 40 test layouts (~20-25 min): policy, + recovery, hybrid, map planners
 	$(PY) -m benchmarks.pilots_cfd --pilot shipped=checkpoints/policy.pt --pilot escape=checkpoints/policy.pt \
 	  --pilot hybrid=checkpoints/policy.pt --escape escape --hybrid hybrid --hybrid-planner surrogate:plan \
 	  --map-planner surrogate:plan --map-planner surrogate:plan:filter --map-planner still --map-planner still:plan \

@@ -67,8 +67,9 @@ def fly_cases(pilot: str, cases: list[FlightCase], fields: list[WindField], epis
     """Fly ``pilot`` ("policy": the checkpoint's actor with its safety filter setting and the perception it was
     trained with; "expert": the privileged planner, no filter; "hybrid": the policy handing stuck drones to the
     map-informed planner, trainer/hybrid.py) ``episodes_per_case`` times through each case, in its field
-    (``fields[k]`` for ``cases[k]``, m/s). Deterministic actions; no retries (a timeout is a failure). ``escape``: the policy flies
-    with the stuck recovery on (trainer/escape.py; inside its filter); a dict turns it on with these
+    (``fields[k]`` for ``cases[k]``, m/s). Deterministic actions; no retries (a timeout is a failure).
+    ``escape``: the policy flies with the stuck recovery on (trainer/escape.py; inside its filter); a dict turns
+    it on with these
     ``ShieldConfig.escape_<key>`` settings (``{"detour_s": 6.0}``), :func:`escape_settings` checks the keys.
     ``plan_fields`` (one per case) / ``local_wind``: the planner plans in these fields instead of the flown ones
     and corrects for this local wind (trainer/expert.py: the map-informed planner; the hybrid's planner too).

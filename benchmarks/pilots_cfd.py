@@ -132,29 +132,37 @@ def run(cfg: PilotsConfig, out_path: Path) -> dict[str, Any]:
     out["planner"]["manhattan"] = {fc.name.removeprefix("manhattan_"): rates(
         [r for r in planner_man.records if r["case"] == fc.name])["success_rate"] for fc in man_cases}
     base: list[dict[str, Any]] | None = None
+    cache: dict[tuple[str, bool], list[Any]] = {}
+
+    def plans(src: str, manhattan: bool) -> list[Any]:
+        """The planning fields of the test (or Manhattan) cases, computed once per source."""
+        if (src, manhattan) not in cache:
+            cache[(src, manhattan)] = (_plan_fields(src, man_cases, man, cfg) if manhattan
+                                       else _plan_fields(src, cases, items, cfg))
+        return cache[(src, manhattan)]
+
     maps, maps_man = {}, {}
     for spec in cfg.map_planners:
         src, local, filt = parse_map_planner(spec)
-        maps[spec] = fly_cases("expert", cases, fields, cfg.episodes, cfg.seed, first_ckpt,
-                               desc=f"map planner ({spec})", plan_fields=_plan_fields(src, cases, items, cfg),
-                               local_wind=local, planner_filter=filt).records
+        res = fly_cases("expert", cases, fields, cfg.episodes, cfg.seed, first_ckpt, desc=f"map planner ({spec})",
+                        plan_fields=plans(src, False), local_wind=local, planner_filter=filt)
+        _check_paired(f"map planner {spec}", res, planner)
+        maps[spec] = res.records
         maps_man[spec] = fly_cases("expert", man_cases, man_fields, cfg.manhattan_episodes, cfg.seed, first_ckpt,
-                                   desc=f"map planner ({spec}) manhattan",
-                                   plan_fields=_plan_fields(src, man_cases, man, cfg), local_wind=local,
-                                   planner_filter=filt).records
+                                   desc=f"map planner ({spec}) manhattan", plan_fields=plans(src, True),
+                                   local_wind=local, planner_filter=filt).records
     for name, ckpt in cfg.pilots:
         over = dict(dict(cfg.escape_overrides).get(name, ()))
         esc: bool | dict[str, float] = over if over else name in cfg.escape_pilots
         hyb: dict[str, Any] = {}
         if name in cfg.hybrid_pilots:
             src, local, _ = parse_map_planner(cfg.hybrid_planner)
-            hyb = {"plan_fields": _plan_fields(src, cases, items, cfg), "local_wind": local}
+            hyb = {"plan_fields": plans(src, False), "local_wind": local}
         kind = "hybrid" if hyb else "policy"
         res = fly_cases(kind, cases, fields, cfg.episodes, cfg.seed, ckpt, desc=f"{name} in cfd", escape=esc, **hyb)
-        if not (np.array_equal(res.starts_m, planner.starts_m) and np.array_equal(res.targets_m, planner.targets_m)):
-            raise RuntimeError(f"pilots_cfd: {name}'s start/target pairs differ from the planner's; not paired")
+        _check_paired(name, res, planner)
         if hyb:
-            hyb["plan_fields"] = _plan_fields(parse_map_planner(cfg.hybrid_planner)[0], man_cases, man, cfg)
+            hyb["plan_fields"] = plans(parse_map_planner(cfg.hybrid_planner)[0], True)
         man_res = fly_cases(kind, man_cases, man_fields, cfg.manhattan_episodes, cfg.seed, ckpt,
                             desc=f"{name} manhattan", escape=esc, **hyb)
         s = pilot_summary(res.records, planner.records, cfg.speeds_ms)
@@ -243,6 +251,11 @@ def _plan_fields(src: str, cases: list[FlightCase], items: list[tuple[FlightCase
 
     model = Surrogate.load(cfg.surrogate_checkpoint, threads=1, precision="fp32")
     return [model.predict([fc.layout], [w])[0] for fc, w in zip(cases, winds)]
+
+
+def _check_paired(name: str, res: Any, planner: Any) -> None:
+    if not (np.array_equal(res.starts_m, planner.starts_m) and np.array_equal(res.targets_m, planner.targets_m)):
+        raise RuntimeError(f"pilots_cfd: {name}'s start/target pairs differ from the planner's; not paired")
 
 
 def _escape_spec(name: str, cfg: PilotsConfig) -> str:

@@ -13,7 +13,7 @@ command = desired ground velocity - local wind (clipped to the speed limit); cli
 Batched over envs (one numpy gather per look-ahead hop); plans are cached by (layout, target cell).
 
 A map-informed, non-privileged variant (``plan_fields`` + ``local_wind``): the planner plans in a field it is
-GIVEN (the wind server's prediction of the district, or still air) while the drone flies in the env's own field
+GIVEN (the wind server's prediction of the district, an analytic model's, still air) while the drone flies in the env's own field
 (the OpenFOAM truth), and it estimates the local wind from that given field at its position ("plan") or from the
 drift the drone measures (obs 81-82, "drift") instead of reading the truth ("truth", the privileged default).
 It knows only the building map and a predicted wind: what the wind server's promise is worth to a pilot.

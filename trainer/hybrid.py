@@ -2,8 +2,9 @@
 
 The stuck test is the stuck recovery's (trainer/escape.py: less than ``min_progress_m`` closer to the target in
 the last ``window_s``); from then on, for the rest of its episode, that env flies the planner of
-trainer/expert.py in its map-informed form (it plans in the wind server's predicted field and corrects for the
-drift it measures; no privileged wind), through the same safety filter. Evaluation-time only, like the recovery.
+trainer/expert.py in its map-informed form (it plans in a given field, the wind server's prediction, and
+corrects for that field's wind at its position or for the drift it measures, never for the simulator's wind),
+through the same safety filter. Evaluation-time only, like the recovery.
 It sits where :func:`trainer.evaluate.run_mode` expects a pilot (``pilot(obs)``, ``pilot.reset(dones)``).
 """
 

@@ -71,3 +71,18 @@ def test_a_plain_checkpoint_starts_a_spectral_model_unchanged(tiny_checkpoint: P
     assert sur.net.net.cfg.spectral_levels == (0, 1)
     with torch.inference_mode():
         torch.testing.assert_close(sur.net(x, air), plain(x, air), atol=1e-4, rtol=1e-4)
+
+
+def test_init_from_a_spectral_checkpoint_refuses_other_blocks(tiny_checkpoint: Path, tmp_path: Path,
+                                                              capsys: pytest.CaptureFixture[str]) -> None:
+    """--spectral-levels that differ from the blocks the --init-from checkpoint already has: refused, not ignored."""
+    from wind_server.surrogate.train import main
+
+    blob = torch.load(tiny_checkpoint, weights_only=True)
+    cfg = replace(ModelConfig.from_json_dict(blob["model_config"]), spectral_levels=(1,), spectral_modes=4)
+    path = tmp_path / "spec.pt"
+    export(SurrogateNet(cfg), cfg, TrainConfig(), {"note": "test"}, path)
+    with pytest.raises(SystemExit):
+        main(["--init-from", str(path), "--spectral-levels", "0,1", "--epochs", "1",
+              "--checkpoint", str(tmp_path / "out.pt"), "--state", str(tmp_path / "state.pt")])
+    assert "already has blocks" in capsys.readouterr().err

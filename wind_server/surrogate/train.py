@@ -379,6 +379,11 @@ def main(argv: list[str] | None = None) -> int:
             ap.error(f"--init-from {a.init_from}: no such checkpoint")
         mcfg = ModelConfig.from_json_dict(torch.load(a.init_from, weights_only=True)["model_config"])
         mcfg = replace(mcfg, fidelity_heads=mcfg.fidelity_heads or a.fidelity_heads)
+        if a.spectral_levels and mcfg.spectral_levels and (tuple(a.spectral_levels), a.spectral_modes) != \
+                (mcfg.spectral_levels, mcfg.spectral_modes):
+            ap.error(f"--spectral-levels {list(a.spectral_levels)} / --spectral-modes {a.spectral_modes}: "
+                     f"{a.init_from} already has blocks at {list(mcfg.spectral_levels)} with "
+                     f"{mcfg.spectral_modes} modes; drop the flags or start from a plain checkpoint")
         if a.spectral_levels and not mcfg.spectral_levels:
             mcfg = replace(mcfg, spectral_levels=a.spectral_levels, spectral_modes=a.spectral_modes)
     else:
