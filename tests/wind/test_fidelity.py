@@ -15,7 +15,8 @@ from wind_server.data.cases import Case
 from wind_server.data.store import load_store, save_store
 from wind_server.surrogate.inference import Surrogate
 from wind_server.surrogate.model import ModelConfig, SurrogateNet
-from wind_server.surrogate.train import TrainConfig, _load_init, train
+from wind_server.surrogate.start import load_init
+from wind_server.surrogate.train import TrainConfig, train
 
 
 def _steady_copy(c: Case, k: int) -> Case:
@@ -41,7 +42,7 @@ def test_two_heads_start_as_the_one_head_and_inference_uses_urans(tiny_checkpoin
     blob = torch.load(tiny_checkpoint, weights_only=True)
     cfg = replace(ModelConfig.from_json_dict(blob["model_config"]), fidelity_heads=True)
     two = SurrogateNet(cfg)
-    _load_init(two, str(tiny_checkpoint))
+    load_init(two, str(tiny_checkpoint))
     one = Surrogate.load(tiny_checkpoint, precision="fp32").net
     x, air = torch.randn(2, 10, 128, 128), torch.ones(2, 1, 128, 128)
     with torch.inference_mode():
@@ -51,7 +52,7 @@ def test_two_heads_start_as_the_one_head_and_inference_uses_urans(tiny_checkpoin
     torch.testing.assert_close(both[:, 3:], ref, atol=1e-4, rtol=1e-4)
     torch.testing.assert_close(head0, ref, atol=1e-4, rtol=1e-4)
     with pytest.raises(ValueError, match="does not fit"):
-        _load_init(SurrogateNet(replace(cfg, out_channels=2)), str(tiny_checkpoint))
+        load_init(SurrogateNet(replace(cfg, out_channels=2)), str(tiny_checkpoint))
 
 
 def test_train_two_heads_on_low_fidelity_labels(tiny_checkpoint: Path, tmp_path: Path) -> None:

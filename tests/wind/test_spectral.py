@@ -10,7 +10,8 @@ import torch
 
 from wind_server.surrogate.inference import Surrogate
 from wind_server.surrogate.model import ModelConfig, SpectralMix, SurrogateNet
-from wind_server.surrogate.train import TrainConfig, _load_init, export
+from wind_server.surrogate.start import load_init
+from wind_server.surrogate.train import TrainConfig, export
 
 
 def test_a_new_block_is_the_identity() -> None:
@@ -60,7 +61,7 @@ def test_a_plain_checkpoint_starts_a_spectral_model_unchanged(tiny_checkpoint: P
     blob = torch.load(tiny_checkpoint, weights_only=True)
     cfg = replace(ModelConfig.from_json_dict(blob["model_config"]), spectral_levels=(0, 1), spectral_modes=4)
     net = SurrogateNet(cfg)
-    _load_init(net, str(tiny_checkpoint))
+    load_init(net, str(tiny_checkpoint))
     plain = Surrogate.load(tiny_checkpoint, precision="fp32").net
     x, air = torch.randn(2, 10, 128, 128), torch.ones(2, 1, 128, 128)
     with torch.inference_mode():

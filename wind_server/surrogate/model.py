@@ -7,7 +7,7 @@ caller's mask (:meth:`UNet.forward` takes ``air`` (B, 1, N, N) and multiplies). 
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import torch
 from torch import nn
@@ -32,6 +32,9 @@ class ModelConfig:
     spectral_levels: tuple[int, ...] = ()  # decoder levels (0 = full grid, 1 = N/2, ...) followed by a global
                                            # Fourier filter block (:class:`SpectralMix`); () = the plain U-Net
     spectral_modes: int = 12      # Fourier modes kept per axis by each SpectralMix
+    refiner_channels: int = 0     # > 0: a second-stage U-Net (:class:`Refiner`) with this many channels at the
+                                  # full grid corrects the first stage's output; 0 = one stage
+    refiner_depth: int = 3        # down-samplings of the refiner
 
     @property
     def n_heads(self) -> int:
@@ -43,6 +46,9 @@ class ModelConfig:
         if bad or self.spectral_modes < 1:
             raise ValueError(f"ModelConfig: spectral_levels must lie in [0, depth={self.depth}) and spectral_modes "
                              f">= 1; got levels {list(self.spectral_levels)}, modes {self.spectral_modes}")
+        if self.refiner_channels < 0 or (self.refiner_channels and not 1 <= self.refiner_depth <= self.depth):
+            raise ValueError(f"ModelConfig: refiner_channels must be >= 0 and refiner_depth in [1, depth={self.depth}]; "
+                             f"got {self.refiner_channels}, {self.refiner_depth}")
         if self.in_channels != len(self.channels):
             raise ValueError(f"ModelConfig.in_channels={self.in_channels} but {len(self.channels)} channels "
                              f"{list(self.channels)}; use ModelConfig.for_channels")
@@ -155,6 +161,26 @@ class UNet(nn.Module):
         return out if air is None else out * air
 
 
+class Refiner(nn.Module):
+    """Second stage: a small U-Net that reads the (normalised) inputs and the first stage's normalised output
+    and adds a correction to it, ``o + UNet([x, o])``: a published remedy for a U-Net too smooth at jets and
+    wakes (issue 15 step 4). Its output convolution starts at zero, so a trained first stage gains a refiner
+    without changing its output; ``wind_server.surrogate.train --train-only refiner`` trains it alone."""
+
+    def __init__(self, cfg: ModelConfig, in_channels: int) -> None:
+        super().__init__()
+        n_out = cfg.out_channels * cfg.n_heads
+        rcfg = replace(cfg, base_channels=cfg.refiner_channels, depth=cfg.refiner_depth, spectral_levels=(),
+                       refiner_channels=0)
+        self.unet = UNet(rcfg, in_channels=in_channels + n_out)
+        nn.init.zeros_(self.unet.head.weight)
+        if self.unet.head.bias is not None:
+            nn.init.zeros_(self.unet.head.bias)
+
+    def forward(self, xn: torch.Tensor, out: torch.Tensor) -> torch.Tensor:
+        return out + self.unet(torch.cat([xn, out], dim=1))
+
+
 def count_parameters(model: nn.Module) -> int:
     return sum(p.numel() for p in model.parameters())
 
@@ -175,6 +201,7 @@ class SurrogateNet(nn.Module):
             raise ValueError(f"label_encoding must be 'onehot' or 'scaled', got {cfg.label_encoding!r}")
         n_net = cfg.in_channels - 4 if cfg.label_encoding == "scaled" else cfg.in_channels
         self.net = UNet(cfg, in_channels=n_net)
+        self.refiner = Refiner(cfg, n_net) if cfg.refiner_channels else None
         self.register_buffer("in_mean", torch.zeros(cfg.in_channels))
         self.register_buffer("in_std", torch.ones(cfg.in_channels))
         self.register_buffer("out_std", torch.ones(cfg.out_channels * cfg.n_heads))
@@ -194,4 +221,7 @@ class SurrogateNet(nn.Module):
         if self.net.in_channels != x.shape[1]:  # scaled labels: sum_k k * onehot_k / 4
             lab = (xn[:, :5] * self._label_values.view(1, 5, 1, 1)).sum(dim=1, keepdim=True)
             xn = torch.cat([lab, xn[:, 5:]], dim=1)
-        return self.net(xn) * self.out_std.view(1, -1, 1, 1) * air
+        out = self.net(xn)
+        if self.refiner is not None:
+            out = self.refiner(xn, out * air)
+        return out * self.out_std.view(1, -1, 1, 1) * air

@@ -29,9 +29,9 @@ from wind_server.data.cases import Case
 from wind_server.data.dataset import build_tensors
 from wind_server.data.splits import SplitConfig, make_split, save_split
 from wind_server.data.store import case_id, load_all_cases, load_store
-from wind_server.geometry import N_LABELS
 from wind_server.surrogate.losses import LOSSES, STRONG_WEIGHT, STRONG_ZONE_U, loss_fn, rel_l2_velocity
 from wind_server.surrogate.model import ModelConfig, SurrogateNet, count_parameters
+from wind_server.surrogate.start import TRAIN_ONLY, load_init, normalisation_heads, trainable_parameters
 
 ROOT = Path(__file__).resolve().parents[2]
 DEFAULT_CKPT = ROOT / "checkpoints" / "wind_surrogate.pt"
@@ -48,6 +48,8 @@ class TrainConfig:
     p_weight: float = 0.25
     strong_weight: float = STRONG_WEIGHT  # rel_l2_strong: weight of the strong-zone term
     strong_zone_u: float = STRONG_ZONE_U  # rel_l2_strong: |u| / U_in from which a cell is strong wind
+    div_weight: float = 0.0           # > 0: + this x the continuity residual (losses.rel_divergence), rel_l2 losses
+    train_only: str = "all"           # "all" the parameters, or "refiner": the first stage frozen
     seed: int = 0
     threads: int = 1                  # measured: 2 threads 24 ms/sample on idle cores, but ~300 ms/sample beside the CFD generator (1: ~46)
     chunk_minutes: float = 12.0
@@ -60,51 +62,6 @@ class TrainConfig:
     init_from: str = ""               # checkpoint whose weights (and model config) start the run, "" = random
     train_layouts: int = 0            # > 0: only this many training layouts (a seeded random subset), validation
                                       # unchanged (benchmarks.wind_learning_curve)
-
-
-def _normalisation(x: torch.Tensor, y: torch.Tensor, air: torch.Tensor, channels: tuple[str, ...],
-                   ) -> tuple[torch.Tensor, ...]:
-    """Per-channel input mean/std (labels and cos/sin left as they are) and target std over air cells."""
-    c = x.shape[1]
-    mean, std = torch.zeros(c), torch.ones(c)
-    for k in range(c):
-        if k >= N_LABELS and channels[k] not in ("cos", "sin"):
-            mean[k], std[k] = x[:, k].mean(), x[:, k].std().clamp_min(1e-6)
-    m = air.expand_as(y).bool()
-    out_std = torch.stack([y[:, k][m[:, k]].std() for k in range(y.shape[1])])
-    return mean, std, out_std
-
-
-def _normalisation_heads(x: torch.Tensor, y: torch.Tensor, air: torch.Tensor, head: torch.Tensor,
-                         mcfg: ModelConfig) -> tuple[torch.Tensor, ...]:
-    """:func:`_normalisation`; with ``fidelity_heads`` the output std of each head from its own samples."""
-    mean, std, out_std = _normalisation(x, y, air, mcfg.channels)
-    if not mcfg.fidelity_heads:
-        return mean, std, out_std
-    stds = []
-    for h in range(2):
-        sel = head == h
-        stds.append(_normalisation(x[:1], y[sel], air[sel], mcfg.channels)[2] if bool(sel.any()) else out_std)
-    return mean, std, torch.cat(stds)
-
-
-def _load_init(net: SurrogateNet, path: str) -> None:
-    """Start from a checkpoint's weights and normalisation. A model without fidelity heads starting a model
-    with them: both heads (weights and output std) begin as its one head. Spectral blocks (``spectral_levels``)
-    the checkpoint lacks keep their identity start (:class:`SpectralMix`)."""
-    sd = dict(torch.load(path, weights_only=True)["state_dict"])
-    mine = net.state_dict()
-    for k in mine:
-        if k.startswith("net.spec.") and k not in sd:
-            sd[k] = mine[k]
-    if sd["net.head.weight"].shape != mine["net.head.weight"].shape:
-        if not net.net.cfg.fidelity_heads or 2 * sd["net.head.weight"].shape[0] != mine["net.head.weight"].shape[0]:
-            raise ValueError(f"--init-from {path}: its output head {tuple(sd['net.head.weight'].shape)} does not "
-                             f"fit this model's {tuple(mine['net.head.weight'].shape)}")
-        sd = dict(sd)
-        for k in ("net.head.weight", "net.head.bias", "out_std"):
-            sd[k] = torch.cat([sd[k], sd[k]])
-    net.load_state_dict(sd)
 
 
 def evaluate(net: SurrogateNet, x: torch.Tensor, y: torch.Tensor, air: torch.Tensor, bs: int = 16) -> np.ndarray:
@@ -247,11 +204,11 @@ def train(tcfg: TrainConfig, mcfg: ModelConfig, resume: bool, ckpt: Path, state_
     xva, yva, ava = build_tensors(parts["val"], channels=mcfg.channels, canonical=mcfg.canonical)
     net = SurrogateNet(mcfg)
     if state is None and tcfg.init_from:
-        _load_init(net, tcfg.init_from)   # its normalisation too
+        load_init(net, tcfg.init_from)   # its normalisation too
     elif state is None:
-        net.set_normalisation(*_normalisation_heads(xtr, ytr, atr, htr, mcfg))
+        net.set_normalisation(*normalisation_heads(xtr, ytr, atr, htr, mcfg))
     net = net.to(memory_format=torch.channels_last)  # type: ignore[call-overload]  # torch stubs omit memory_format
-    opt = torch.optim.AdamW(net.parameters(), lr=tcfg.lr, weight_decay=tcfg.weight_decay)
+    opt = torch.optim.AdamW(trainable_parameters(net, tcfg.train_only), lr=tcfg.lr, weight_decay=tcfg.weight_decay)
     steps_per_epoch = math.ceil(xtr.shape[0] / tcfg.batch_size)
     total = (tcfg.epochs - sched_start) * steps_per_epoch
     sched = torch.optim.lr_scheduler.OneCycleLR(opt, max_lr=sched_lr, total_steps=total,
@@ -294,7 +251,7 @@ def train(tcfg: TrainConfig, mcfg: ModelConfig, resume: bool, ckpt: Path, state_
             if mcfg.fidelity_heads:   # each sample's own head: URANS (0) or low fidelity (1)
                 pred = torch.where(htr[j].view(-1, 1, 1, 1) == 1, pred[:, 3:], pred[:, :3])
             loss = loss_fn(tcfg.loss, pred, ytr[j], atr[j], net.out_std[:3], tcfg.p_weight, tcfg.strong_weight,
-                           tcfg.strong_zone_u)
+                           tcfg.strong_zone_u, tcfg.div_weight)
             opt.zero_grad(set_to_none=True)
             loss.backward()
             opt.step()
@@ -345,7 +302,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--resume", action="store_true", help="continue the run saved in --state")
     ap.add_argument("--more-epochs", type=int, default=0,
                     help="with --resume: extend a run by this many epochs (new one-cycle schedule, half peak lr)")
-    train_flags = add_dataclass_args(ap, TrainConfig, choices={"loss": LOSSES}, helps={
+    train_flags = add_dataclass_args(ap, TrainConfig, choices={"loss": LOSSES, "train_only": TRAIN_ONLY}, helps={
         "weight_decay": "AdamW decoupled weight decay",
         "max_train_cases": "use at most this many training cases (0 = all; small values for tests)",
         "train_layouts": "train on a seeded random subset of this many training layouts (validation unchanged)",
@@ -353,7 +310,9 @@ def main(argv: list[str] | None = None) -> int:
                   "wind_server.surrogate.distill) or low-fidelity OpenFOAM (data/wind_steady_f16.npz)",
         "pseudo_symmetries": "samples per extra district: 1 (as stored) or 8 (all symmetries)",
         "pseudo_only": "train on the extra districts alone (pre-training); validation stays on the URANS cases",
-        "init_from": "start from this checkpoint's weights and model config"})
+        "init_from": "start from this checkpoint's weights and model config",
+        "div_weight": "weight of the continuity residual ||div u|| (losses.rel_divergence); 0 = none",
+        "train_only": "refiner: train the second stage alone, the first stage frozen (needs --refiner-channels)"})
     ap.add_argument("--base-channels", type=int, default=m.base_channels)
     ap.add_argument("--depth", type=int, default=m.depth)
     ap.add_argument("--convs-per-level", type=int, default=m.convs_per_level, help="3x3 convs per U-Net level")
@@ -369,6 +328,10 @@ def main(argv: list[str] | None = None) -> int:
                     help="decoder levels (0 = full grid, 1 = half, ...) followed by a global Fourier filter block "
                          "(model.SpectralMix); with --init-from the blocks start as the identity")
     ap.add_argument("--spectral-modes", type=int, default=m.spectral_modes, help="Fourier modes per axis kept")
+    ap.add_argument("--refiner-channels", type=int, default=0,
+                    help="add a second-stage U-Net (model.Refiner) with this many channels; with --init-from it "
+                         "starts as the identity")
+    ap.add_argument("--refiner-depth", type=int, default=m.refiner_depth, help="down-samplings of the refiner")
     ap.add_argument("--checkpoint", type=Path, default=DEFAULT_CKPT)
     ap.add_argument("--state", type=Path, default=DEFAULT_STATE)
     ap.add_argument("--dirs", nargs="*", type=Path, default=None, help="case folders (default: shared + generated)")
@@ -386,12 +349,20 @@ def main(argv: list[str] | None = None) -> int:
                      f"{mcfg.spectral_modes} modes; drop the flags or start from a plain checkpoint")
         if a.spectral_levels and not mcfg.spectral_levels:
             mcfg = replace(mcfg, spectral_levels=a.spectral_levels, spectral_modes=a.spectral_modes)
+        if a.refiner_channels and mcfg.refiner_channels:
+            ap.error(f"--refiner-channels: {a.init_from} already has a refiner ({mcfg.refiner_channels} channels); "
+                     "drop the flag")
+        if a.refiner_channels:
+            mcfg = replace(mcfg, refiner_channels=a.refiner_channels, refiner_depth=a.refiner_depth)
     else:
         mcfg = ModelConfig.for_channels(a.rays, base_channels=a.base_channels, depth=a.depth,
                                         convs_per_level=a.convs_per_level,
                                         label_encoding=a.label_encoding, norm=a.norm, canonical=a.canonical,
                                         fidelity_heads=a.fidelity_heads, spectral_levels=a.spectral_levels,
-                                        spectral_modes=a.spectral_modes)
+                                        spectral_modes=a.spectral_modes, refiner_channels=a.refiner_channels,
+                                        refiner_depth=a.refiner_depth)
+    if tcfg.train_only == "refiner" and not mcfg.refiner_channels:
+        ap.error("--train-only refiner: the model has no refiner; add --refiner-channels N")
     if a.more_epochs and not a.resume:
         ap.error("--more-epochs extends a saved run: use it with --resume")
     print(json.dumps(train(tcfg, mcfg, a.resume, a.checkpoint, a.state, a.dirs, a.more_epochs)))
