@@ -46,11 +46,15 @@ def test_rel_divergence_is_zero_for_a_shear_and_one_for_a_pure_expansion() -> No
     assert float(with_div - base) == pytest.approx(0.5)
 
 
-def test_a_new_refiner_starts_as_the_identity_and_exports(tiny_checkpoint: Path, tmp_path: Path) -> None:
+@pytest.mark.parametrize("heads", [False, True])
+def test_a_new_refiner_starts_as_the_identity_and_exports(tiny_checkpoint: Path, tmp_path: Path, heads: bool,
+                                                          ) -> None:
     """--init-from a one-stage checkpoint: the same prediction; the exported two-stage model loads in the
-    service's Surrogate (frozen trace) and predicts the same."""
+    service's Surrogate (frozen trace) and predicts the same, also with fidelity heads (the refiner reads both,
+    the service serves the URANS one)."""
     blob = torch.load(tiny_checkpoint, weights_only=True)
-    cfg = replace(ModelConfig.from_json_dict(blob["model_config"]), refiner_channels=4, refiner_depth=2)
+    cfg = replace(ModelConfig.from_json_dict(blob["model_config"]), refiner_channels=4, refiner_depth=2,
+                  fidelity_heads=heads)
     net = SurrogateNet(cfg)
     load_init(net, str(tiny_checkpoint))
     plain = Surrogate.load(tiny_checkpoint, precision="fp32").net

@@ -52,8 +52,9 @@ def resolve_precision(precision: str) -> str:
 
 def urans_head_only(net: SurrogateNet) -> SurrogateNet:
     """The network the service runs: a model trained with fidelity heads keeps only its URANS head (the
-    low-fidelity head only teaches the shared layers during training); same output as ``net(x, air)``."""
-    if not net.net.cfg.fidelity_heads:
+    low-fidelity head only teaches the shared layers during training); same output as ``net(x, air)``. A model
+    with a refiner keeps both heads (the refiner reads them all; ``forward`` returns the URANS head)."""
+    if not net.net.cfg.fidelity_heads or net.refiner is not None:
         return net
     cfg = replace(net.net.cfg, fidelity_heads=False)
     one = SurrogateNet(cfg)
