@@ -63,7 +63,7 @@ def fly_cases(pilot: str, cases: list[FlightCase], fields: list[WindField], epis
               checkpoint: str = "checkpoints/policy.pt", max_episode_s: float | None = None,
               plot_envs: set[int] | None = None, desc: str = "fly",
               escape: bool | dict[str, float] = False, plan_fields: list[WindField] | None = None,
-              local_wind: str = "truth", planner_filter: bool = False) -> FlightResult:
+              local_wind: str = "truth", planner_filter: bool = False, map_keep: int = 0) -> FlightResult:
     """Fly ``pilot`` ("policy": the checkpoint's actor with its safety filter setting and the perception it was
     trained with; "expert": the privileged planner, no filter; "hybrid": the policy handing stuck drones to the
     map-informed planner, trainer/hybrid.py) ``episodes_per_case`` times through each case, in its field
@@ -73,7 +73,9 @@ def fly_cases(pilot: str, cases: list[FlightCase], fields: list[WindField], epis
     ``ShieldConfig.escape_<key>`` settings (``{"detour_s": 6.0}``), :func:`escape_settings` checks the keys.
     ``plan_fields`` (one per case) / ``local_wind``: the planner plans in these fields instead of the flown ones
     and corrects for this local wind (trainer/expert.py: the map-informed planner; the hybrid's planner too).
-    ``planner_filter``: the expert flies through the safety filter (trainer/shield.py, default settings) too."""
+    ``planner_filter``: the expert flies through the safety filter (trainer/shield.py, default settings) too.
+    ``map_keep`` > 0: the policy's (and the hybrid's) filter also respects the map's nearest footprints
+    (``ShieldConfig.map_keep``)."""
     from sim_server.wind import PerEnvFieldWind
     from trainer.curriculum import PhaseTask
     from trainer.envs import make_env, make_sim_config, sim_task
@@ -128,6 +130,11 @@ def fly_cases(pilot: str, cases: list[FlightCase], fields: list[WindField], epis
                 shield = dataclasses.replace(shield, **escape_settings(escape))
             if planner_filter and pilot == "expert":
                 shield = dataclasses.replace(shield, enabled=True)
+            if map_keep and pilot != "expert":
+                if not shield.enabled:
+                    raise ValueError(f"map_keep={map_keep}: {checkpoint} flies without the safety filter; the map's "
+                                     "footprints constrain the filter, so train or fly it with the filter on")
+                shield = dataclasses.replace(shield, map_keep=map_keep)
             if shield.enabled:
                 env = ShieldedEnv(env, shield)
             max_steps = 3 * int(env.max_episode_length) + 10

@@ -17,7 +17,8 @@ layouts, and how its outcomes moved episode by episode (``outcomes_vs_baseline``
 in the wind server's prediction of each case (or the analytic model's, the inlet wind everywhere, still air) and
 corrects for the drift it measures or for its own field, while the drone flies in the OpenFOAM truth
 (``map_planners`` in the JSON, paired against the baseline pilot too); ``--hybrid NAME`` flies a policy that hands
-a stuck drone to such a planner (trainer/hybrid.py).
+a stuck drone to such a planner (trainer/hybrid.py); ``--map-filter NAME[=K]`` gives pilot NAME's safety filter
+the K nearest footprints of the district's map beside what the drone perceives (trainer/shield.py).
 Writes the JSON and a PNG beside it (success by inlet speed).
 """
 
@@ -34,6 +35,14 @@ from typing import Any
 import numpy as np
 
 from benchmarks.flight import FlightCase, cfd_field, escape_settings, fly_cases, json_safe, paired_gap, rates
+from benchmarks.pilot_specs import (  # noqa: F401 (re-exported)
+    PLAN_FIELDS,
+    escape_spec,
+    parse_escape,
+    parse_map_filter,
+    parse_map_planner,
+    plan_fields,
+)
 from benchmarks.validation import ROOT, ValidationConfig, manhattan_cases, test_cases
 
 
@@ -55,6 +64,8 @@ class PilotsConfig:
     surrogate_checkpoint: str = "checkpoints/wind_surrogate.pt"
     hybrid_pilots: tuple[str, ...] = ()   # names of the pilots flown as trainer/hybrid.py (stuck -> map planner)
     hybrid_planner: str = "surrogate"     # the hybrid's map-informed planner, FIELD[:LOCAL] as map_planners
+    map_filter_pilots: tuple[tuple[str, int], ...] = ()   # (name, K): that pilot's filter also respects the K
+                                          # nearest footprints of the district's map (ShieldConfig.map_keep)
     n_boot: int = 2000
     quick: bool = False
 
@@ -75,24 +86,6 @@ def outcome_transitions(records: list[dict[str, Any]], base: list[dict[str, Any]
             key = f"{b}->{r['outcome']}"
             out[key] = out.get(key, 0) + 1
     return dict(sorted(out.items(), key=lambda kv: -kv[1]))
-
-
-def parse_escape(spec: str) -> tuple[str, tuple[tuple[str, float], ...]]:
-    """``"NAME"`` or ``"NAME=key:value,key:value"`` (``--escape``) -> (name, overrides); raises ValueError."""
-    name, sep, rest = spec.partition("=")
-    pairs: list[tuple[str, float]] = []
-    for item in [q for q in rest.split(",") if q.strip()] if sep else []:
-        k, colon, v = item.partition(":")
-        if not colon:
-            raise ValueError(f"--escape {spec!r}: expected key:value, got {item!r}")
-        try:
-            pairs.append((k.strip(), float(v)))
-        except ValueError:
-            raise ValueError(f"--escape {spec!r}: the value of {k.strip()!r} must be a number, got {v!r}") from None
-    if sep and not pairs:
-        raise ValueError(f"--escape {spec!r}: no settings after '='")
-    escape_settings(dict(pairs))     # unknown keys fail here, before any flight
-    return name, tuple(pairs)
 
 
 def pilot_summary(recs: list[dict[str, Any]], planner: list[dict[str, Any]], speeds: tuple[float, ...]
@@ -137,8 +130,8 @@ def run(cfg: PilotsConfig, out_path: Path) -> dict[str, Any]:
     def plans(src: str, manhattan: bool) -> list[Any]:
         """The planning fields of the test (or Manhattan) cases, computed once per source."""
         if (src, manhattan) not in cache:
-            cache[(src, manhattan)] = (_plan_fields(src, man_cases, man, cfg) if manhattan
-                                       else _plan_fields(src, cases, items, cfg))
+            cache[(src, manhattan)] = (plan_fields(src, man_cases, man, cfg.surrogate_checkpoint) if manhattan
+                                       else plan_fields(src, cases, items, cfg.surrogate_checkpoint))
         return cache[(src, manhattan)]
 
     maps, maps_man = {}, {}
@@ -159,15 +152,16 @@ def run(cfg: PilotsConfig, out_path: Path) -> dict[str, Any]:
             src, local, _ = parse_map_planner(cfg.hybrid_planner)
             hyb = {"plan_fields": plans(src, False), "local_wind": local}
         kind = "hybrid" if hyb else "policy"
+        hyb["map_keep"] = dict(cfg.map_filter_pilots).get(name, 0)
         res = fly_cases(kind, cases, fields, cfg.episodes, cfg.seed, ckpt, desc=f"{name} in cfd", escape=esc, **hyb)
         _check_paired(name, res, planner)
-        if hyb:
+        if kind == "hybrid":
             hyb["plan_fields"] = plans(parse_map_planner(cfg.hybrid_planner)[0], True)
         man_res = fly_cases(kind, man_cases, man_fields, cfg.manhattan_episodes, cfg.seed, ckpt,
                             desc=f"{name} manhattan", escape=esc, **hyb)
         s = pilot_summary(res.records, planner.records, cfg.speeds_ms)
-        s["checkpoint"], s["escape"] = ckpt, esc is not False
-        if hyb:
+        s["checkpoint"], s["escape"], s["map_keep"] = ckpt, esc is not False, hyb["map_keep"]
+        if kind == "hybrid":
             s["hybrid_planner"] = cfg.hybrid_planner
         if over:
             s["escape_settings"] = escape_settings(over)
@@ -198,7 +192,8 @@ def run(cfg: PilotsConfig, out_path: Path) -> dict[str, Any]:
                 "episodes_per_pilot": len(cases) * cfg.episodes, "config": asdict(cfg),
                 "wall_s": time.monotonic() - t0,
                 "command": "python -m benchmarks.pilots_cfd " + " ".join(f"--pilot {n}={c}" for n, c in cfg.pilots)
-                + "".join(f" --escape {_escape_spec(n, cfg)}" for n in cfg.escape_pilots)
+                + "".join(f" --escape {escape_spec(n, cfg.escape_overrides)}" for n in cfg.escape_pilots)
+                + "".join(f" --map-filter {n}={k}" for n, k in cfg.map_filter_pilots)
                 + "".join(f" --map-planner {m}" for m in cfg.map_planners)
                 + "".join(f" --hybrid {n}" for n in cfg.hybrid_pilots)
                 + (f" --hybrid-planner {cfg.hybrid_planner}" if cfg.hybrid_pilots else "")
@@ -211,56 +206,9 @@ def run(cfg: PilotsConfig, out_path: Path) -> dict[str, Any]:
     return out
 
 
-PLAN_FIELDS = ("surrogate", "analytic", "uniform", "still", "truth")   # the map planner's planning fields ("truth":
-                                                                        # the flown OpenFOAM field, a reference)
-
-
-def parse_map_planner(spec: str) -> tuple[str, str, bool]:
-    """``"surrogate"`` / ``"still:plan"`` / ``"surrogate:plan:filter"`` -> (planning field, local wind, through
-    the safety filter); raises ValueError."""
-    parts = spec.split(":")
-    src, local = parts[0], (parts[1] if len(parts) > 1 else "drift")
-    filt = len(parts) > 2 and parts[2] == "filter"
-    if src not in PLAN_FIELDS or local not in ("drift", "plan") or len(parts) > 3 or (len(parts) == 3 and not filt):
-        raise ValueError(f"--map-planner {spec!r}: expected FIELD[:LOCAL][:filter] with FIELD one of "
-                         f"{', '.join(PLAN_FIELDS)} and LOCAL drift or plan")
-    return src, local, filt
-
-
-def _plan_fields(src: str, cases: list[FlightCase], items: list[tuple[FlightCase, Any]], cfg: PilotsConfig,
-                 ) -> list[Any]:
-    """The map-informed planner's planning field per case (m/s): the wind server's surrogate, the analytic model
-    (wind_server/baselines/analytic.py), the inlet wind everywhere ("uniform": all a drone measures at take-off)
-    or still air; "truth" is the flown OpenFOAM field itself (with local wind "plan": privileged, a reference)."""
-    from protocol.layout import WindCondition
-    from protocol.schemas import WindField
-
-    if src == "truth":
-        return [cfd_field(fc, c) for fc, c in items]
-    if src == "still":
-        return [WindField(np.zeros_like(c.ux), np.zeros_like(c.uy), c.layout.district_size_m / c.ux.shape[0])
-                for _, c in items]
-    winds = [WindCondition(fc.angle_deg, fc.speed_ms) for fc in cases]
-    if src == "analytic":
-        from wind_server.baselines.analytic import analytic_field
-        return [analytic_field(fc.layout, w) for fc, w in zip(cases, winds)]
-    if src == "uniform":
-        from wind_server.baselines.uniform import uniform_field
-        return [uniform_field(fc.layout, w) for fc, w in zip(cases, winds)]
-    from wind_server.surrogate.inference import Surrogate
-
-    model = Surrogate.load(cfg.surrogate_checkpoint, threads=1, precision="fp32")
-    return [model.predict([fc.layout], [w])[0] for fc, w in zip(cases, winds)]
-
-
 def _check_paired(name: str, res: Any, planner: Any) -> None:
     if not (np.array_equal(res.starts_m, planner.starts_m) and np.array_equal(res.targets_m, planner.targets_m)):
         raise RuntimeError(f"pilots_cfd: {name}'s start/target pairs differ from the planner's; not paired")
-
-
-def _escape_spec(name: str, cfg: PilotsConfig) -> str:
-    over = dict(cfg.escape_overrides).get(name, ())
-    return name + ("=" + ",".join(f"{k}:{v:g}" for k, v in over) if over else "")
 
 
 def table(out: dict[str, Any]) -> str:
@@ -329,6 +277,9 @@ def main(argv: list[str] | None = None) -> int:
                          "map-informed planner for the rest of its episode (repeat for several)")
     ap.add_argument("--hybrid-planner", default=PilotsConfig.hybrid_planner, metavar="FIELD[:LOCAL]",
                     help="the hybrid's planner, as --map-planner (it always flies through the policy's filter)")
+    ap.add_argument("--map-filter", action="append", default=[], metavar="NAME[=K]",
+                    help="pilot NAME's safety filter also respects the K (default 4) nearest building footprints "
+                         "of the district's map (ShieldConfig.map_keep), not only what the drone perceives")
     ap.add_argument("--surrogate-checkpoint", default=PilotsConfig.surrogate_checkpoint,
                     help="the wind server's model for --map-planner surrogate")
     ap.add_argument("--seed", type=int, default=PilotsConfig.seed,
@@ -351,12 +302,13 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     try:
         escapes = [parse_escape(spec) for spec in a.escape]
+        map_filters = [parse_map_filter(spec) for spec in a.map_filter]
     except ValueError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
-    unknown = sorted(({n for n, _ in escapes} | set(a.hybrid)) - {n for n, _ in pilots})
+    unknown = sorted(({n for n, _ in escapes + map_filters} | set(a.hybrid)) - {n for n, _ in pilots})
     if unknown:
-        print(f"error: --escape / --hybrid {unknown}: no --pilot of that name", file=sys.stderr)
+        print(f"error: --escape / --hybrid / --map-filter {unknown}: no --pilot of that name", file=sys.stderr)
         return 2
     speeds = tuple(float(v) for v in a.speeds.split(",")) if a.speeds else ((10.5,) if a.quick else
                                                                             PilotsConfig.speeds_ms)
@@ -366,7 +318,7 @@ def main(argv: list[str] | None = None) -> int:
                        manhattan_episodes=a.manhattan_episodes or (2 if a.quick else PilotsConfig.manhattan_episodes),
                        split=a.split, quick=a.quick, seed=a.seed, map_planners=tuple(dict.fromkeys(a.map_planner)),
                        surrogate_checkpoint=a.surrogate_checkpoint, hybrid_pilots=tuple(dict.fromkeys(a.hybrid)),
-                       hybrid_planner=a.hybrid_planner)
+                       hybrid_planner=a.hybrid_planner, map_filter_pilots=tuple(dict(map_filters).items()))
     both = sorted(set(cfg.hybrid_pilots) & set(cfg.escape_pilots))
     if both:
         print(f"error: {both}: a pilot flies either --escape or --hybrid, not both", file=sys.stderr)

@@ -124,7 +124,9 @@ class ShieldConfig:
     critically damped with the 0.5 s airspeed loop). ``margin_m``: the gap kept to a wall or an edge.
     ``passes``: sweeps over the constraints. ``memory_steps`` / ``memory_keep``: the footprints perceived in the
     last steps are remembered (a wall beside the drone leaves the front camera's view) and the nearest ones
-    constrain the command together with the 4 district edges."""
+    constrain the command together with the 4 district edges. ``map_keep`` > 0: the filter also respects the
+    nearest building footprints of the district's map (the layout the wind server gets too), for a drone that
+    flies with its map; 0 (the default, the paper's setting): only what the drone perceives."""
 
     enabled: bool = True
     gain_per_s: float = 0.5
@@ -132,6 +134,7 @@ class ShieldConfig:
     passes: int = 2
     memory_steps: int = 15              # remember perceived footprints for 15 steps (3 s at 5 Hz)
     memory_keep: int = 4                # constraints from the 4 nearest remembered footprints
+    map_keep: int = 0                   # constraints from the nearest footprints of the district's map; 0: none
     # the drone's top airspeed and each env's district side come from the env (DroneConfig, DISTRICT_KEY)
     # stuck recovery (trainer/escape.py), applied before the filter; off unless asked for
     escape: bool = False
@@ -143,9 +146,9 @@ class ShieldConfig:
 
     def __post_init__(self) -> None:
         if not self.gain_per_s > 0 or self.margin_m < 0 or self.passes < 1 or self.memory_steps < 1 \
-                or self.memory_keep < 1:
-            raise ValueError(f"ShieldConfig: need gain_per_s > 0, margin_m >= 0 and passes, memory_steps, "
-                             f"memory_keep >= 1; got {self}")
+                or self.memory_keep < 1 or self.map_keep < 0:
+            raise ValueError(f"ShieldConfig: need gain_per_s > 0, margin_m >= 0, map_keep >= 0 and passes, "
+                             f"memory_steps, memory_keep >= 1; got {self}")
         if not (self.escape_window_s > 0 and self.escape_detour_s >= 0 and self.escape_terminal_m >= 0
                 and self.escape_growth >= 1.0):
             raise ValueError(f"ShieldConfig: need escape_window_s > 0, escape_detour_s >= 0, escape_terminal_m "

@@ -19,6 +19,10 @@ A violated constraint is removed by ``v_des -= (v . u - limit) u``; the obstacle
 0.5 /s: the gap closes without overshoot. Finally ``|a_xy| <= 1`` as the sim clips it. The vertical command is
 untouched (buildings are taller than the 61 m ceiling).
 
+With ``ShieldConfig.map_keep`` > 0 (off by default) the filter also respects the nearest building footprints of
+the district's map (:class:`MapFootprints`), for a drone that flies with its map as the wind server does: then a
+wall the camera misses still bounds the command.
+
 The filter is part of the environment for the learner (``ShieldedEnv`` wraps the vectorised env, so PPO and
 DAgger train with it and evaluation flies with it) and is set by ``ShieldConfig`` in the training config.
 """
@@ -27,6 +31,7 @@ from __future__ import annotations
 
 from typing import Any
 
+import numpy as np
 import torch
 
 from sim_server.observation import BOX_SCALE_M, BOX_SLICE, DISTRICT_KEY, DRIFT_SLICE, N_BOX, POS_SLICE
@@ -141,10 +146,58 @@ class FootprintMemory:
         return rects, torch.isfinite(d2[:, :k])
 
 
+class MapFootprints:
+    """Each env's building footprints from the district's map (``env.scenes``: the layout, which a deployed drone
+    has as the wind server does), refreshed when an env's scene changes; :meth:`nearest` gives the ``keep``
+    nearest to the observed position. For ``ShieldConfig.map_keep`` > 0: a filter that does not depend on the
+    camera seeing the wall."""
+
+    FAR = (-1e7, -1e7, -1e7 + 1e-3, -1e7 + 1e-3)    # padding footprint, never among the nearest
+
+    def __init__(self, env: Any, keep: int) -> None:
+        if not (hasattr(env, "privileged") and hasattr(env, "scenes")):
+            raise TypeError(f"ShieldConfig.map_keep needs an env with privileged() and scenes() (DistrictVecEnv), "
+                            f"got {type(env).__name__}")
+        self.env, self.keep = env, int(keep)
+        n = int(env.num_envs)
+        self.rects = torch.tensor(self.FAR).repeat(n, 1, 1)           # (N, B, 4) m, district frame
+        self.ok = torch.zeros(n, 1, dtype=torch.bool)
+        self._scene_id = torch.full((n,), -1, dtype=torch.int64)
+
+    def _refresh(self) -> None:
+        sid = torch.from_numpy(np.array(self.env.privileged().scene_id, dtype=np.int64))
+        changed = torch.nonzero(sid != self._scene_id).reshape(-1)
+        if not changed.numel():
+            return
+        for i, sc in zip(changed.tolist(), self.env.scenes(changed.numpy())):    # at resets only
+            r = torch.from_numpy(np.array(sc.rects_m, dtype=np.float32)).reshape(-1, 4)
+            if r.shape[0] > self.rects.shape[1]:
+                grow = r.shape[0] - self.rects.shape[1]
+                self.rects = torch.cat([self.rects, torch.tensor(self.FAR).repeat(self.rects.shape[0], grow, 1)], 1)
+                self.ok = torch.cat([self.ok, torch.zeros(self.ok.shape[0], grow, dtype=torch.bool)], 1)
+            self.rects[i] = torch.tensor(self.FAR)
+            self.rects[i, :r.shape[0]] = r
+            self.ok[i] = False
+            self.ok[i, :r.shape[0]] = True
+        self._scene_id = sid
+
+    def nearest(self, raw: torch.Tensor, district_m: torch.Tensor | float) -> tuple[torch.Tensor, torch.Tensor]:
+        """(N, keep, 4) footprints and (N, keep) mask: the map's ``keep`` nearest to each env's observed position."""
+        self._refresh()
+        pos = (raw[:, POS_START:POS_START + 2] * _side(district_m, raw)).unsqueeze(1)
+        q = torch.minimum(torch.maximum(pos, self.rects[..., :2]), self.rects[..., 2:]) - pos
+        d = torch.where(self.ok, q.norm(dim=-1), torch.full_like(q[..., 0], float("inf")))
+        k = min(self.keep, d.shape[1])
+        order = torch.topk(d, k, dim=1, largest=False).indices
+        rects = torch.gather(self.rects, 1, order.unsqueeze(-1).expand(-1, -1, 4))
+        return rects, torch.gather(self.ok, 1, order)
+
+
 class ShieldedEnv:
     """The vectorised env with :func:`shield_actions` between the learner and the simulator; every other
     attribute is the wrapped env's. Keeps the last raw observation and a :class:`FootprintMemory` of the
-    footprints perceived in the last ``ShieldConfig.memory_steps`` steps of each episode. With
+    footprints perceived in the last ``ShieldConfig.memory_steps`` steps of each episode (and, with
+    ``ShieldConfig.map_keep``, a :class:`MapFootprints` of the district's map). With
     ``ShieldConfig.escape`` the stuck recovery (trainer/escape.py, evaluation only) edits the commands first."""
 
     def __init__(self, env: Any, cfg: ShieldConfig) -> None:
@@ -152,6 +205,7 @@ class ShieldedEnv:
         self.shield_cfg = cfg
         self.top_airspeed_ms = float(env.cfg.drone.top_airspeed_ms)
         self.memory = FootprintMemory(env.num_envs, cfg.memory_steps, cfg.memory_keep)
+        self.map = MapFootprints(env, cfg.map_keep) if cfg.map_keep > 0 else None
         self.escape: StuckEscape | None = None
         if cfg.escape:
             self.escape = StuckEscape(env.num_envs, env.cfg.control_hz, window_s=cfg.escape_window_s,
@@ -185,6 +239,9 @@ class ShieldedEnv:
         cfg = self.shield_cfg
         self.memory.add(self._last, self._side)
         rects, ok = self.memory.nearest(self._last, self._side)
+        if self.map is not None:
+            m_rects, m_ok = self.map.nearest(self._last, self._side)
+            rects, ok = torch.cat([rects, m_rects], dim=1), torch.cat([ok, m_ok], dim=1)
         if self.escape is not None:
             actions = self.escape(self._last, actions, self._side)
         out = self._env.step(shield_actions(self._last, actions, cfg, district_m=self._side,

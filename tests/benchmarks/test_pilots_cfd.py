@@ -9,7 +9,14 @@ from pathlib import Path
 
 import pytest
 
-from benchmarks.pilots_cfd import feasible_records, main, outcome_transitions, parse_escape, pilot_summary
+from benchmarks.pilots_cfd import (
+    feasible_records,
+    main,
+    outcome_transitions,
+    parse_escape,
+    parse_map_filter,
+    pilot_summary,
+)
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -48,6 +55,14 @@ def test_escape_specs_parse_and_refuse() -> None:
             parse_escape(bad)
 
 
+def test_map_filter_specs_parse_and_refuse() -> None:
+    assert parse_map_filter("cam") == ("cam", 4)
+    assert parse_map_filter("cam=6") == ("cam", 6)
+    for bad in ("cam=0", "cam=four", "=3"):
+        with pytest.raises(ValueError, match="--map-filter"):
+            parse_map_filter(bad)
+
+
 @pytest.mark.parametrize("argv, msg", [
     (["--pilot", "nocheckpoint"], "NAME=CHECKPOINT"),
     (["--pilot", "a=/nonexistent.pt"], "no checkpoint"),
@@ -57,6 +72,8 @@ def test_escape_specs_parse_and_refuse() -> None:
     (["--pilot", "a=checkpoints/policy.pt", "--hybrid", "b"], "no --pilot of that name"),
     (["--pilot", "a=checkpoints/policy.pt", "--hybrid", "a", "--escape", "a"], "not both"),
     (["--pilot", "a=checkpoints/policy.pt", "--hybrid", "a", "--hybrid-planner", "x"], "FIELD[:LOCAL]"),
+    (["--pilot", "a=checkpoints/policy.pt", "--map-filter", "b"], "no --pilot of that name"),
+    (["--pilot", "a=checkpoints/policy.pt", "--map-filter", "a=-1"], "K >= 1"),
     (["--map-planner", "gps"], "FIELD[:LOCAL]"),
     (["--map-planner", "still:plan:fast"], "FIELD[:LOCAL]"),
     (["--map-planner", "surrogate:gps"], "FIELD[:LOCAL]"),
@@ -71,11 +88,12 @@ def test_quick_run_pairs_two_pilots_with_the_planner(tmp_path: Path) -> None:
     out = tmp_path / "p.json"
     res = subprocess.run([sys.executable, "-m", "benchmarks.pilots_cfd", "--quick", "--pilot",
                           "a=checkpoints/policy.pt", "--pilot", "b=checkpoints/policy.pt", "--map-planner", "still",
-                          "--out", str(out)],
+                          "--pilot", "c=checkpoints/policy.pt", "--map-filter", "c", "--out", str(out)],
                          cwd=REPO, capture_output=True, text=True, timeout=300)
     assert res.returncode == 0, res.stderr[-2000:]
     d = json.loads(out.read_text())
-    assert set(d["pilots"]) == {"a", "b"} and d["baseline"] == "a"
+    assert set(d["pilots"]) == {"a", "b", "c"} and d["baseline"] == "a"
+    assert (d["pilots"]["a"]["map_keep"], d["pilots"]["c"]["map_keep"]) == (0, 4) and "--map-filter c=4" in d["command"]
     assert d["pilots"]["b"]["success_gap_vs_baseline"] == 0.0          # the same policy, the same episodes
     assert d["pilots"]["a"]["success_cfd"] == d["pilots"]["b"]["success_cfd"]
     assert d["pilots"]["a"]["escape"] is False

@@ -3,10 +3,13 @@ straight-to-target pilot, which crashes without it, does not collide with it."""
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 import torch
 
+from sim_server.observation import DISTRICT_KEY
 from trainer.config import ShieldConfig, TrainConfig
 from trainer.shield import obstacle_directions
 from trainer.shield import shield_actions as _shield_actions
@@ -85,13 +88,15 @@ def test_config_is_saved_and_old_configs_load_without_it() -> None:
         ShieldConfig(gain_per_s=0.0)
 
 
-def _fly_straight(shield: ShieldConfig | None) -> list[str]:
-    """Outcomes of 6 still-air episodes flown straight at the target (with or without the filter)."""
+def _fly_straight(shield: ShieldConfig | None, blind: bool = False) -> list[str]:
+    """Outcomes of 6 still-air episodes flown straight at the target (with or without the filter); ``blind``:
+    the drone perceives no building (perception range 1 m)."""
     from trainer.curriculum import PhaseTask
     from trainer.envs import make_env, make_sim_config
 
+    extra: dict = {"perception": {"max_range_m": 1.0}} if blind else {}
     env = make_env(make_sim_config(6, 5, PhaseTask("none", False, False, (1.3, 20.0)), "none",
-                                   layout_seed0=10 ** 9 + 500, n_layouts=6), shield=shield)
+                                   layout_seed0=10 ** 9 + 500, n_layouts=6, **extra), shield=shield)
     outcome: list[str | None] = [None] * 6
     obs = env.get_observations()["policy"]
     for _ in range(1000):
@@ -114,6 +119,40 @@ def test_straight_pilot_stops_colliding_with_the_filter() -> None:
     bare, safe = _fly_straight(None), _fly_straight(ON)
     assert bare.count("collision") >= 3, bare
     assert safe.count("collision") == 0, safe
+
+
+def test_a_blind_drone_is_kept_off_the_walls_by_the_map() -> None:
+    """Perceiving nothing, the filter of the drone's own senses lets the straight pilot crash; with the map's
+    4 nearest footprints (``map_keep``) none of the 6 collides."""
+    blind = _fly_straight(ON, blind=True)
+    mapped = _fly_straight(replace(ON, map_keep=4), blind=True)
+    assert blind.count("collision") >= 3, blind
+    assert mapped.count("collision") == 0, mapped
+
+
+def test_map_footprints_are_the_nearest_of_the_layout() -> None:
+    """MapFootprints on a real env: the k nearest footprints to the observed position, by hand from the scene."""
+    from trainer.curriculum import PhaseTask
+    from trainer.envs import make_env, make_sim_config
+    from trainer.shield import MapFootprints
+
+    env = make_env(make_sim_config(2, 3, PhaseTask("none", False, False, (1.3, 20.0)), "none"))
+    try:
+        mf = MapFootprints(env, 3)
+        obs = env.get_observations()
+        rects, ok = mf.nearest(obs["policy"], obs[DISTRICT_KEY])
+        st = env.privileged()
+        for i, sc in enumerate(env.scenes([0, 1])):
+            r = np.asarray(sc.rects_m, np.float64)
+            p = st.pos_w_m[i, :2]
+            d = np.linalg.norm(np.clip(p, r[:, :2], r[:, 2:]) - p, axis=1)
+            want = r[np.argsort(d)[:3]]
+            np.testing.assert_allclose(rects[i].numpy(), want, atol=0.05)
+            assert bool(ok[i].all())
+    finally:
+        env.close()
+    with pytest.raises(ValueError, match="map_keep"):
+        ShieldConfig(map_keep=-1)
 
 
 def test_stuck_recovery_flies_a_hovering_pilot_home() -> None:

@@ -1,0 +1,89 @@
+"""The pilot specs of ``benchmarks.pilots_cfd`` (``--escape``, ``--map-planner``, ``--map-filter``) and the
+planning fields a map planner names, each parsed with an error message that says what was expected."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from benchmarks.flight import FlightCase, cfd_field, escape_settings
+
+
+def parse_escape(spec: str) -> tuple[str, tuple[tuple[str, float], ...]]:
+    """``"NAME"`` or ``"NAME=key:value,key:value"`` (``--escape``) -> (name, overrides); raises ValueError."""
+    name, sep, rest = spec.partition("=")
+    pairs: list[tuple[str, float]] = []
+    for item in [q for q in rest.split(",") if q.strip()] if sep else []:
+        k, colon, v = item.partition(":")
+        if not colon:
+            raise ValueError(f"--escape {spec!r}: expected key:value, got {item!r}")
+        try:
+            pairs.append((k.strip(), float(v)))
+        except ValueError:
+            raise ValueError(f"--escape {spec!r}: the value of {k.strip()!r} must be a number, got {v!r}") from None
+    if sep and not pairs:
+        raise ValueError(f"--escape {spec!r}: no settings after '='")
+    escape_settings(dict(pairs))     # unknown keys fail here, before any flight
+    return name, tuple(pairs)
+
+
+def escape_spec(name: str, overrides: tuple[tuple[str, tuple[tuple[str, float], ...]], ...]) -> str:
+    """The ``--escape`` spec that :func:`parse_escape` reads back: NAME or NAME=key:value,..."""
+    over = dict(overrides).get(name, ())
+    return name + ("=" + ",".join(f"{k}:{v:g}" for k, v in over) if over else "")
+
+
+def parse_map_filter(spec: str) -> tuple[str, int]:
+    """``"NAME"`` or ``"NAME=K"`` (``--map-filter``) -> (name, K >= 1; default 4): the pilot's safety filter also
+    respects the K nearest building footprints of the map (``ShieldConfig.map_keep``); raises ValueError."""
+    name, sep, k = spec.partition("=")
+    try:
+        keep = int(k) if sep else 4
+    except ValueError:
+        raise ValueError(f"--map-filter {spec!r}: expected NAME or NAME=K with K a whole number") from None
+    if not name or keep < 1:
+        raise ValueError(f"--map-filter {spec!r}: expected NAME or NAME=K with K >= 1")
+    return name, keep
+
+
+PLAN_FIELDS = ("surrogate", "analytic", "uniform", "still", "truth")   # the map planner's planning fields ("truth":
+                                                                        # the flown OpenFOAM field, a reference)
+
+
+def parse_map_planner(spec: str) -> tuple[str, str, bool]:
+    """``"surrogate"`` / ``"still:plan"`` / ``"surrogate:plan:filter"`` -> (planning field, local wind, through
+    the safety filter); raises ValueError."""
+    parts = spec.split(":")
+    src, local = parts[0], (parts[1] if len(parts) > 1 else "drift")
+    filt = len(parts) > 2 and parts[2] == "filter"
+    if src not in PLAN_FIELDS or local not in ("drift", "plan") or len(parts) > 3 or (len(parts) == 3 and not filt):
+        raise ValueError(f"--map-planner {spec!r}: expected FIELD[:LOCAL][:filter] with FIELD one of "
+                         f"{', '.join(PLAN_FIELDS)} and LOCAL drift or plan")
+    return src, local, filt
+
+
+def plan_fields(src: str, cases: list[FlightCase], items: list[tuple[FlightCase, Any]],
+                surrogate_checkpoint: str) -> list[Any]:
+    """The map-informed planner's planning field per case (m/s): the wind server's surrogate, the analytic model
+    (wind_server/baselines/analytic.py), the inlet wind everywhere ("uniform": all a drone measures at take-off)
+    or still air; "truth" is the flown OpenFOAM field itself (with local wind "plan": privileged, a reference)."""
+    from protocol.layout import WindCondition
+    from protocol.schemas import WindField
+
+    if src == "truth":
+        return [cfd_field(fc, c) for fc, c in items]
+    if src == "still":
+        return [WindField(np.zeros_like(c.ux), np.zeros_like(c.uy), c.layout.district_size_m / c.ux.shape[0])
+                for _, c in items]
+    winds = [WindCondition(fc.angle_deg, fc.speed_ms) for fc in cases]
+    if src == "analytic":
+        from wind_server.baselines.analytic import analytic_field
+        return [analytic_field(fc.layout, w) for fc, w in zip(cases, winds)]
+    if src == "uniform":
+        from wind_server.baselines.uniform import uniform_field
+        return [uniform_field(fc.layout, w) for fc, w in zip(cases, winds)]
+    from wind_server.surrogate.inference import Surrogate
+
+    model = Surrogate.load(surrogate_checkpoint, threads=1, precision="fp32")
+    return [model.predict([fc.layout], [w])[0] for fc, w in zip(cases, winds)]
