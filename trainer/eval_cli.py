@@ -57,8 +57,13 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--wind-endpoint", default=DEFAULT_ENDPOINT, help="zenoh endpoint of the wind server")
     ap.add_argument("--wind-precision", choices=("fp32", "bf16", "auto"), default="fp32",
                     help="arithmetic of the surrogate server this run starts (fp32: the same figures on every CPU)")
-    ap.add_argument("--pilot", choices=("policy", "expert"), default="policy",
-                    help="expert: fly the privileged planning pilot (trainer/expert.py) as a reference instead")
+    ap.add_argument("--pilot", choices=("policy", "expert", "hybrid"), default="policy",
+                    help="expert: fly the privileged planning pilot (trainer/expert.py) as a reference instead; "
+                         "hybrid: the policy until it is stuck, then that planner in the field the wind server "
+                         "serves (trainer/hybrid.py; here the field flown)")
+    ap.add_argument("--map-filter", type=int, default=0, metavar="K",
+                    help="the safety filter also respects the K nearest building footprints of the district's map "
+                         "(ShieldConfig.map_keep), not only what the drone perceives; 0 = perception only")
     ap.add_argument("--shield", choices=("config", "on", "off"), default="config",
                     help="the safety filter (trainer/shield.py): as the checkpoint's config says, or forced on/off")
     ap.add_argument("--escape", choices=("config", "on", "off"), default="config",
@@ -153,12 +158,17 @@ def validate_inputs(args: argparse.Namespace) -> None:
         raise InputError(f"--workers {args.workers}: the {args.wind} wind server reaches one process only; use "
                          "--workers 1, or a local wind (--wind none|uniform, or --wind-field FILE)")
     if args.stochastic and args.pilot != "policy":
-        raise InputError("--stochastic samples the policy's actions; it does not apply to --pilot expert")
+        raise InputError(f"--stochastic samples the policy's actions; it does not apply to --pilot {args.pilot}")
+    if args.pilot == "hybrid" and args.escape == "on":
+        raise InputError("--pilot hybrid hands a stuck drone to the planner; the stuck recovery (--escape on) would "
+                         "fly it instead: choose one")
+    if args.map_filter < 0:
+        raise InputError(f"--map-filter: must be >= 0 footprints, got {args.map_filter}")
     try:
         parse_outcomes(args.plot_outcomes)
     except ValueError as e:
         raise InputError(str(e)) from None
-    if args.pilot == "policy":
+    if args.pilot != "expert":
         check_checkpoint(args.checkpoint)
     if args.layout is not None:
         try:

@@ -124,6 +124,26 @@ def shield_config(choice: str, cfg: TrainConfig | None, escape: str = "config") 
     return base
 
 
+def eval_shield(args: argparse.Namespace, cfg: TrainConfig | None) -> ShieldConfig:
+    """The filter this evaluation flies: ``--shield`` / ``--escape`` (:func:`shield_config`), ``--map-filter``."""
+    base = shield_config(args.shield, cfg, args.escape)
+    if args.map_filter:
+        if not base.enabled:
+            raise ValueError("--map-filter adds the map's footprints to the safety filter: use it with the filter on")
+        base = dataclasses.replace(base, map_keep=int(args.map_filter))
+    return base
+
+
+def hybrid_pilot(policy: Any, env: Any, shield: ShieldConfig) -> Any:
+    """``policy`` with the planner behind it (trainer/hybrid.py), the recovery's stuck test from ``shield``."""
+    from trainer.hybrid import HybridPilot
+
+    return HybridPilot(policy, ExpertPilot(env), int(env.num_envs), float(env.cfg.control_hz),
+                       window_s=shield.escape_window_s, min_progress_m=shield.escape_progress_m,
+                       top_airspeed_ms=float(env.cfg.drone.top_airspeed_ms),
+                       max_climb_ms=float(env.cfg.drone.max_climb_ms))
+
+
 def run_mode(actor: Pilot, env: DistrictVecEnv | ShieldedEnv, n_episodes: int, plot_budget: int, max_steps: int,
              bar: tqdm, stochastic: bool = False, plot_envs: set[int] | None = None, scenarios: bool = False,
              ) -> tuple[list[dict[str, Any]], list[dict[str, Any]]]:
@@ -227,8 +247,8 @@ def evaluate(args: argparse.Namespace) -> dict[str, Any]:
     else:
         plan = split_episodes(args.episodes, PHASE4_CYCLE)
     plot_outcomes = parse_outcomes(args.plot_outcomes)
-    feasibility = bool(args.feasibility) and args.pilot == "policy"
-    perception = args.perception or (trained_perception(args.checkpoint) if args.pilot == "policy" else "oracle")
+    feasibility = bool(args.feasibility) and args.pilot != "expert"
+    perception = args.perception or (trained_perception(args.checkpoint) if args.pilot != "expert" else "oracle")
     args.perception = perception          # recorded in eval.json's args
     link = None
     out = Path(args.out)
@@ -275,7 +295,9 @@ def evaluate(args: argparse.Namespace) -> dict[str, Any]:
                     actor = ExpertPilot(env)
                 else:
                     actor, cfg = load_actor(args.checkpoint, env.get_observations())
-                shield = shield_config(args.shield, cfg, args.escape)
+                shield = eval_shield(args, cfg)
+                if args.pilot == "hybrid":
+                    actor = hybrid_pilot(actor, env, shield)
                 if shield.enabled:
                     env = ShieldedEnv(env, shield)
                 max_steps = (n_ep // n_env + 2) * int(env.max_episode_length) + 10
@@ -312,7 +334,7 @@ def evaluate(args: argparse.Namespace) -> dict[str, Any]:
         path = np.asarray(t["path"])
         trajectory_plot(out / f"eval_traj_{k:02d}.png", t["buildings"], t["size"], [path], [t["outcome"]],
                         [t["target"]], t["ux"], t["uy"],
-                        title=f"{Path(args.checkpoint).name if args.pilot == 'policy' else 'expert'}: episode {k}, "
+                        title=f"{Path(args.checkpoint).name if args.pilot != 'expert' else 'expert'}: episode {k}, "
                               f"wind {t['wind_mode']} ({args.wind}) {t['inlet'][0]:.1f} m/s towards "
                               f"{t['inlet'][1]:.0f} deg, {t['outcome']}, {len(path) * 0.2:.0f} s")
     by_mode = {m: summarize([r for r in records if r["wind_mode"] == m]) for m in plan}
@@ -321,7 +343,7 @@ def evaluate(args: argparse.Namespace) -> dict[str, Any]:
     save_json_atomic(out / "eval.json", {
         **summary, "by_wind_mode": by_mode, "by_inlet_speed": by_speed, "args": vars(args), "wall_s": time.monotonic() - t0,
         "train_config": cfg.to_json_dict() if cfg else None,
-        "shield": dataclasses.asdict(shield_config(args.shield, cfg, args.escape)), "episodes_detail": records})
+        "shield": dataclasses.asdict(eval_shield(args, cfg)), "episodes_detail": records})
     return summary
 
 

@@ -68,6 +68,9 @@ def _bad_inputs(tmp: Path) -> list[tuple[list[str], str]]:
         (["--episodes", "0"], "--episodes: must be >= 1"),
         (["--max-episode-s", "-3"], "--max-episode-s"),
         (["--plot-outcomes", "crash"], "--plot-outcomes"),
+        (["--map-filter", "-2"], "--map-filter: must be >= 0"),
+        (["--pilot", "hybrid", "--escape", "on"], "choose one"),
+        (["--pilot", "hybrid", "--stochastic"], "--pilot hybrid"),
     ]
 
 

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import torch
 from tensordict import TensorDict
 
@@ -41,3 +43,18 @@ def test_a_stuck_drone_is_handed_over_for_good_and_reset_by_its_episode_end() ->
     hp.reset(torch.tensor([0.0, 1.0]))                           # env 1's episode ended
     assert not bool(hp.handed.any()) and pol.resets == 1
     assert float(hp(_obs([200.0, 300.0]))[1, 0]) == 0.0
+
+
+def test_evaluate_flies_the_hybrid_with_the_map_filter(tmp_path: Path) -> None:
+    """``trainer.evaluate --pilot hybrid --map-filter 4``: real still-air episodes; eval.json records the filter
+    with the map's footprints, and every episode ends."""
+    import json
+
+    from trainer.evaluate import main
+
+    out = tmp_path / "e"
+    assert main(["--pilot", "hybrid", "--map-filter", "4", "--wind", "none", "--episodes", "2", "--num-envs", "2",
+                 "--plots", "0", "--no-feasibility", "--out", str(out)]) == 0
+    d = json.loads((out / "eval.json").read_text())
+    assert d["shield"]["map_keep"] == 4 and d["args"]["pilot"] == "hybrid"
+    assert d["episodes"] == 2

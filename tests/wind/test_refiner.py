@@ -84,7 +84,7 @@ def test_train_only_refiner_freezes_the_first_stage(tiny_checkpoint: Path) -> No
     opt.step()
     for k, v in net.net.state_dict().items():
         torch.testing.assert_close(v, before[k])
-    assert float(net.refiner.unet.head.weight.abs().sum()) > 0   # type: ignore[union-attr]
+    assert float(net.refiner.unet.head.weight.detach().abs().sum()) > 0   # type: ignore[union-attr]
     with pytest.raises(ValueError, match="refiner-channels"):
         trainable_parameters(SurrogateNet(ModelConfig.from_json_dict(blob["model_config"])), "refiner")
     with pytest.raises(ValueError, match="train_only"):
