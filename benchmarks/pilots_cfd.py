@@ -35,14 +35,7 @@ from typing import Any
 import numpy as np
 
 from benchmarks.flight import FlightCase, cfd_field, escape_settings, fly_cases, json_safe, paired_gap, rates
-from benchmarks.pilot_specs import (  # noqa: F401 (re-exported)
-    PLAN_FIELDS,
-    escape_spec,
-    parse_escape,
-    parse_map_filter,
-    parse_map_planner,
-    plan_fields,
-)
+from benchmarks.pilot_specs import escape_spec, parse_escape, parse_map_filter, parse_map_planner, plan_fields
 from benchmarks.validation import ROOT, ValidationConfig, manhattan_cases, test_cases
 
 
