@@ -42,7 +42,8 @@ lint: setup  ## ruff (pyflakes, bugbear, import order) and mypy over the package
 test-all: setup  ## every test, slow ones included
 	$(PY) -m pytest -q
 
-BENCHES := transfer sim_speed wind_speed wind_accuracy train_speed fuzz_server table1 validation chaos
+BENCHES := transfer sim_speed wind_speed wind_accuracy wind_divergence lstm_kernels train_speed fuzz_server table1 \
+           validation chaos
 
 bench: setup  ## every benchmark in full (tens of minutes); results/NAME.json
 	for b in $(BENCHES); do $(PY) -m benchmarks.$$b || exit 1; done

@@ -1,6 +1,6 @@
 """How divergence-free are the OpenFOAM truth and the surrogate's fields on the 128 grid? (issue 15 step 4)
 
-``python -m benchmarks.wind_divergence [--checkpoint C ...] [--split test] [--out results/wind_divergence.json]``
+``python -m benchmarks.wind_divergence [--checkpoint C ...] [--split test] [--quick] [--out results/wind_divergence.json]``
 
 A continuity penalty (``wind_server.surrogate.train --div-weight``) pushes the predicted 2D field towards
 div u = 0. Whether that is physics or a wrong prior depends on the truth: the OpenFOAM time-mean here is a
@@ -42,13 +42,14 @@ def divergence_stats(ux: np.ndarray, uy: np.ndarray, solid: np.ndarray) -> tuple
     return rms_div, rms_div / max(float(dux[m].pow(2).mean().sqrt()), 1e-12)
 
 
-def run(checkpoints: list[str], split: str) -> dict[str, Any]:
+def run(checkpoints: list[str], split: str, max_cases: int = 0) -> dict[str, Any]:
     from wind_server.data.splits import assign_split
     from wind_server.data.store import load_all_cases
 
     cases = [c for c in load_all_cases() if c.fidelity == "urans" and assign_split(c.layout_key) == split]
     if not cases:
         raise SystemExit(f"error: no URANS cases in the {split!r} split")
+    cases = cases[:max_cases] if max_cases else cases
     truth = np.array([divergence_stats(c.ux, c.uy, c.solid) for c in cases])
     res: dict[str, Any] = {"split": split, "cases": len(cases), "truth_div_rms": float(truth[:, 0].mean()),
                            "truth_div_ratio": float(truth[:, 1].mean()), "checkpoints": {}}
@@ -76,6 +77,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--checkpoint", action="append", default=None,
                     help="a surrogate checkpoint to measure beside the truth (repeat; default the shipped one)")
     ap.add_argument("--split", choices=("train", "val", "test"), default="test")
+    ap.add_argument("--quick", action="store_true", help="the first 8 cases only (tests, make bench-quick)")
     ap.add_argument("--out", default=str(ROOT / "results" / "wind_divergence.json"))
     a = ap.parse_args(argv)
     ckpts = a.checkpoint or [str(ROOT / "checkpoints" / "wind_surrogate.pt")]
@@ -83,7 +85,7 @@ def main(argv: list[str] | None = None) -> int:
     if missing:
         ap.error(f"--checkpoint {missing[0]}: no such file")
     t0 = time.monotonic()
-    res = run(ckpts, a.split)
+    res = run(ckpts, a.split, 8 if a.quick else 0)
     res["wall_s"] = round(time.monotonic() - t0, 1)
     print(f"{'field':<28}{'RMS div / cell':>16}{'div / du_x/dx':>15}{'rel L2':>9}")
     print(f"{'OpenFOAM truth':<28}{res['truth_div_rms']:>16.4f}{res['truth_div_ratio']:>15.3f}{'':>9}")

@@ -22,7 +22,7 @@ def test_divergence_stats_of_a_linear_field() -> None:
 
 def test_run_measures_the_truth_beside_the_shipped_model(tmp_path: Path) -> None:
     out = tmp_path / "div.json"
-    assert main(["--split", "val", "--out", str(out)]) == 0
+    assert main(["--split", "val", "--quick", "--out", str(out)]) == 0
     d = json.loads(out.read_text())
-    assert d["cases"] > 10 and 0.0 < d["truth_div_ratio"] < 1.0
+    assert d["cases"] == 8 and 0.0 < d["truth_div_ratio"] < 1.0
     assert d["wind_surrogate_div_rms"] > 0 and 0.0 < d["wind_surrogate_rel_l2"] < 1.0
