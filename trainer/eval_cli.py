@@ -164,6 +164,9 @@ def validate_inputs(args: argparse.Namespace) -> None:
                          "fly it instead: choose one")
     if args.map_filter < 0:
         raise InputError(f"--map-filter: must be >= 0 footprints, got {args.map_filter}")
+    if args.map_filter and (args.shield == "off" or (args.pilot == "expert" and args.shield != "on")):
+        raise InputError("--map-filter adds the map's footprints to the safety filter, which this run flies without: "
+                         "drop --shield off (the planner: add --shield on)")
     try:
         parse_outcomes(args.plot_outcomes)
     except ValueError as e:

@@ -69,6 +69,8 @@ def _bad_inputs(tmp: Path) -> list[tuple[list[str], str]]:
         (["--max-episode-s", "-3"], "--max-episode-s"),
         (["--plot-outcomes", "crash"], "--plot-outcomes"),
         (["--map-filter", "-2"], "--map-filter: must be >= 0"),
+        (["--map-filter", "4", "--shield", "off"], "flies without"),
+        (["--pilot", "expert", "--map-filter", "4"], "flies without"),
         (["--pilot", "hybrid", "--escape", "on"], "choose one"),
         (["--pilot", "hybrid", "--stochastic"], "--pilot hybrid"),
     ]
