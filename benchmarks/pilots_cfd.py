@@ -12,7 +12,9 @@ The cases and seeds are ``benchmarks.validation``'s (so ``policy_success_cfd`` t
 ``success_cfd`` here when it is the shipped policy). Per pilot: success / collisions / time-outs in OpenFOAM wind,
 ``success_feasible_cfd`` (success on the episodes the planner wins in the same field), by inlet speed, the four
 Manhattan cases, and its paired difference to the FIRST pilot (the baseline) with a 95 % bootstrap interval over
-layouts, and how its outcomes moved episode by episode (``outcomes_vs_baseline``: "timeout->success": n, ...).
+layouts, and how its outcomes moved episode by episode (``outcomes_vs_baseline``: "timeout->success": n, ...);
+``episode_outcomes`` lists every episode's outcome in the order of the top-level ``episode_index`` (case, episode),
+so that runs flown on the same cases and seed can be paired later without flying again.
 ``--map-planner FIELD[:LOCAL][:filter]`` also flies the planner as a non-privileged, map-informed pilot: it plans
 in the wind server's prediction of each case (or the analytic model's, the inlet wind everywhere, still air) and
 corrects for the drift it measures or for its own field, while the drone flies in the OpenFOAM truth
@@ -86,7 +88,8 @@ def pilot_summary(recs: list[dict[str, Any]], planner: list[dict[str, Any]], spe
     r, f = rates(recs), rates(feasible_records(recs, planner))
     out: dict[str, Any] = {"success_cfd": r["success_rate"], "collision_cfd": r["collision_rate"],
                            "timeout_cfd": r["timeout_rate"], "success_feasible_cfd": f["success_rate"],
-                           "episodes": len(recs), "by_speed": {}}
+                           "episodes": len(recs), "by_speed": {},
+                           "episode_outcomes": [x["outcome"] for x in recs]}   # in the order of episode_index
     for s in speeds:
         sub = [x for x in recs if x["case_speed_ms"] == s]
         sub_p = [x for x in planner if x["case_speed_ms"] == s]
@@ -181,6 +184,7 @@ def run(cfg: PilotsConfig, out_path: Path) -> dict[str, Any]:
                   "manhattan": {fc.name.removeprefix("manhattan_"): rates(
                       [r for r in maps_man[spec] if r["case"] == fc.name])["success_rate"] for fc in man_cases}})
         out["map_planners"][f"map_{src}" + ("" if local == "drift" else f"_{local}") + ("_filter" if filt else "")] = s
+    out["episode_index"] = [[r["case"], r["episode"]] for r in planner.records]   # (case, episode) per outcome
     out.update({"baseline": cfg.pilots[0][0], "split": cfg.split, "test_layouts": len({fc.group for fc in cases}),
                 "episodes_per_pilot": len(cases) * cfg.episodes, "config": asdict(cfg),
                 "wall_s": time.monotonic() - t0,

@@ -59,8 +59,9 @@ def build_parser() -> argparse.ArgumentParser:
                     help="arithmetic of the surrogate server this run starts (fp32: the same figures on every CPU)")
     ap.add_argument("--pilot", choices=("policy", "expert", "hybrid"), default="policy",
                     help="expert: fly the privileged planning pilot (trainer/expert.py) as a reference instead; "
-                         "hybrid: the policy until it is stuck, then that planner in the field the wind server "
-                         "serves (trainer/hybrid.py; here the field flown)")
+                         "hybrid: the policy until it is stuck, then that planner (trainer/hybrid.py) in the field "
+                         "this run flies (the wind server's, or --wind-field's: the planner then knows the flown "
+                         "wind; benchmarks.pilots_cfd --hybrid plans in the surrogate and flies OpenFOAM's)")
     ap.add_argument("--map-filter", type=int, default=0, metavar="K",
                     help="the safety filter also respects the K nearest building footprints of the district's map "
                          "(ShieldConfig.map_keep), not only what the drone perceives; 0 = perception only")

@@ -97,6 +97,8 @@ def test_quick_run_pairs_two_pilots_with_the_planner(tmp_path: Path) -> None:
     assert d["pilots"]["b"]["success_gap_vs_baseline"] == 0.0          # the same policy, the same episodes
     assert d["pilots"]["a"]["success_cfd"] == d["pilots"]["b"]["success_cfd"]
     assert d["pilots"]["a"]["escape"] is False
+    assert len(d["episode_index"]) == d["pilots"]["a"]["episodes"] == len(d["pilots"]["b"]["episode_outcomes"])
+    assert d["pilots"]["a"]["episode_outcomes"] == d["pilots"]["b"]["episode_outcomes"]
     assert 0.0 <= d["planner"]["success_cfd"] <= 1.0 and out.with_suffix(".png").is_file()
     m = d["map_planners"]["map_still"]
     assert m["planning_field"] == "still" and m["local_wind"] == "drift" and 0.0 <= m["success_cfd"] <= 1.0
