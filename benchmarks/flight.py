@@ -1,28 +1,29 @@
-"""Fly a pilot through fixed (layout, wind field) cases, many cases in one vectorised batch.
+"""The benchmarks' view of a flight: (layout, inlet wind) cases flown in given fields, and the paired statistics.
 
-The engine of ``benchmarks.validation`` and ``benchmarks.fig12``. Env ``j`` of a batch flies case ``j // E``
-(``E`` episodes per case) through ``SimConfig.env_layout_files`` and ``sim_server.wind.PerEnvFieldWind``; every
-env flies exactly ONE counted episode (quota 1), so the start/target pairs depend only on the sim seed and the
-batch's list of layouts, never on the field or the pilot: the same cases flown in two fields (OpenFOAM and the
-surrogate's prediction of it) or by two pilots get identical start/target pairs, episode for episode
-(``FlightResult.starts_m`` / ``targets_m`` let a caller check it).
+``fly_cases`` turns cases and their fields into ``flight.scenario.Scenario`` objects and flies them with
+``trainer.fly.fly_scenarios`` (the engine every flight uses): env ``j`` of the batch flies case ``j // E`` (``E``
+episodes per case), every env ONE counted episode, so the start/target pairs depend only on the sim seed and the
+cases' layouts, never on the field or the pilot: the same cases flown in two fields (OpenFOAM and the surrogate's
+prediction of it) or by two pilots get identical start/target pairs, episode for episode
+(``FlightResult.starts_m`` / ``targets_m`` let a caller check it). ``benchmarks.validation``,
+``benchmarks.pilots_cfd`` and ``benchmarks.fig12`` fly through it.
 """
 
 from __future__ import annotations
 
-import dataclasses
-import json
-import tempfile
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Any
 
 import numpy as np
-import torch
-from tqdm import tqdm
 
 from protocol.layout import Layout
 from protocol.schemas import WindField
+from sim_server.outcomes import OUTCOMES
+from trainer.fly import FlightResult
+from trainer.pilots import escape_settings
+
+__all__ = ["FlightCase", "FlightResult", "bootstrap_gap", "cfd_field", "escape_settings", "fly_cases", "json_safe",
+           "outcome_by_group", "paired_gap", "rates"]
 
 
 @dataclass(frozen=True)
@@ -36,29 +37,6 @@ class FlightCase:
     speed_ms: float
 
 
-@dataclass
-class FlightResult:
-    """Per-episode records (case, episode, outcome, time_s, path_m) and the start/target of every env, (N, 3) m."""
-
-    records: list[dict[str, Any]]
-    starts_m: np.ndarray
-    targets_m: np.ndarray
-    trajectories: list[dict[str, Any]]
-
-
-def _layout_files(cases: list[FlightCase], folder: Path) -> list[str]:
-    paths: list[str] = []
-    seen: dict[int, str] = {}
-    for c in cases:
-        key = id(c.layout)
-        if key not in seen:
-            p = folder / f"layout_{len(seen):04d}.json"
-            p.write_text(json.dumps(c.layout.to_json_dict()))
-            seen[key] = str(p)
-        paths.append(seen[key])
-    return paths
-
-
 def fly_cases(pilot: str, cases: list[FlightCase], fields: list[WindField], episodes_per_case: int, seed: int,
               checkpoint: str = "checkpoints/policy.pt", max_episode_s: float | None = None,
               plot_envs: set[int] | None = None, desc: str = "fly",
@@ -69,18 +47,15 @@ def fly_cases(pilot: str, cases: list[FlightCase], fields: list[WindField], epis
     map-informed planner, trainer/hybrid.py) ``episodes_per_case`` times through each case, in its field
     (``fields[k]`` for ``cases[k]``, m/s). Deterministic actions; no retries (a timeout is a failure).
     ``escape``: the policy flies with the stuck recovery on (trainer/escape.py; inside its filter); a dict turns
-    it on with these
-    ``ShieldConfig.escape_<key>`` settings (``{"detour_s": 6.0}``), :func:`escape_settings` checks the keys.
+    it on with these ``ShieldConfig.escape_<key>`` settings (``{"detour_s": 6.0}``, ``trainer.pilots``).
     ``plan_fields`` (one per case) / ``local_wind``: the planner plans in these fields instead of the flown ones
     and corrects for this local wind (trainer/expert.py: the map-informed planner; the hybrid's planner too).
     ``planner_filter``: the expert flies through the safety filter (trainer/shield.py, default settings) too.
     ``map_keep`` > 0: the policy's (and the hybrid's) filter also respects the map's nearest footprints
     (``ShieldConfig.map_keep``)."""
-    from sim_server.wind import PerEnvFieldWind
-    from trainer.curriculum import PhaseTask
-    from trainer.envs import make_env, make_sim_config, sim_task
-    from trainer.evaluate import ExpertPilot, load_actor, run_mode, shield_config, trained_perception
-    from trainer.shield import ShieldedEnv
+    from flight.scenario import Scenario
+    from trainer.fly import fly_scenarios
+    from trainer.pilots import PilotSpec
 
     if pilot not in ("policy", "expert", "hybrid"):
         raise ValueError(f"fly_cases: pilot must be 'policy', 'expert' or 'hybrid', got {pilot!r}")
@@ -92,75 +67,21 @@ def fly_cases(pilot: str, cases: list[FlightCase], fields: list[WindField], epis
     if len(cases) != len(fields) or not cases:
         raise ValueError(f"fly_cases: need one field per case and at least one case ({len(cases)} cases, "
                          f"{len(fields)} fields)")
+    on_policy = pilot == "policy" and escape is not False
+    spec = PilotSpec(pilot, checkpoint=checkpoint, shield="on" if planner_filter and pilot == "expert" else "config",
+                     escape="on" if on_policy else "off",
+                     escape_settings=tuple(sorted(escape.items())) if isinstance(escape, dict) and on_policy else (),
+                     map_keep=map_keep if pilot != "expert" else 0, local_wind=local_wind)
+    scenarios = [Scenario(c.layout, f, plan_field=None if plan_fields is None else plan_fields[k], name=c.name,
+                          group=c.group) for k, (c, f) in enumerate(zip(cases, fields))]
+    res = fly_scenarios(spec, scenarios, episodes_per_case, seed, max_episode_s=max_episode_s, plot_envs=plot_envs,
+                        desc=desc)
     e = int(episodes_per_case)
-    n = len(cases) * e
-    torch.manual_seed(seed)
-    with tempfile.TemporaryDirectory(prefix="windsar-flight-") as tmp:
-        files = _layout_files(cases, Path(tmp))
-        env_files = tuple(f for f in files for _ in range(e))
-        env_fields = [f for f in fields for _ in range(e)]
-        task = PhaseTask("random", False, False, (1.3, 20.0))   # any windy mode: each env flies its own field
-        # a policy sees what it was trained with (oracle boxes, or the front camera's); the planner needs none
-        mode = trained_perception(checkpoint) if pilot != "expert" else "oracle"
-        extra = {"perception": {"mode": mode}} if mode != "oracle" else {}
-        sim_cfg = make_sim_config(n, seed, task, wind_source="none", env_layout_files=env_files, **extra)
-        if max_episode_s is not None:
-            sim_cfg = dataclasses.replace(sim_cfg, task=sim_task(task, max_episode_s))
-        env = make_env(sim_cfg, wind=PerEnvFieldWind(env_fields))
-        try:
-            st = env.privileged()
-            starts, targets = st.start_w_m.copy(), st.target_w_m.copy()
-            cfg = None
-            plan = None if plan_fields is None else [(f.ux, f.uy) for f in plan_fields for _ in range(e)]
-            if pilot == "expert":
-                actor: Any = ExpertPilot(env, plan_fields=plan, local_wind=local_wind)
-            else:
-                actor, cfg = load_actor(checkpoint, env.get_observations())
-                if pilot == "hybrid":
-                    from trainer.hybrid import HybridPilot
-
-                    sh = cfg.shield if cfg is not None else None
-                    actor = HybridPilot(actor, ExpertPilot(env, plan_fields=plan, local_wind=local_wind), n,
-                                        env.cfg.control_hz, window_s=sh.escape_window_s if sh else 10.0,
-                                        min_progress_m=sh.escape_progress_m if sh else 5.0,
-                                        top_airspeed_ms=float(env.cfg.drone.top_airspeed_ms),
-                                        max_climb_ms=float(env.cfg.drone.max_climb_ms))
-            shield = shield_config("config", cfg, "on" if escape is not False and pilot == "policy" else "off")
-            if isinstance(escape, dict) and pilot == "policy":
-                shield = dataclasses.replace(shield, **escape_settings(escape))
-            if planner_filter and pilot == "expert":
-                shield = dataclasses.replace(shield, enabled=True)
-            if map_keep and pilot != "expert":
-                if not shield.enabled:
-                    raise ValueError(f"map_keep={map_keep}: {checkpoint} flies without the safety filter; the map's "
-                                     "footprints constrain the filter, so train or fly it with the filter on")
-                shield = dataclasses.replace(shield, map_keep=map_keep)
-            if shield.enabled:
-                env = ShieldedEnv(env, shield)
-            max_steps = 3 * int(env.max_episode_length) + 10
-            with tqdm(total=n, desc=desc, unit="ep", leave=False, dynamic_ncols=True) as bar:
-                recs, trajs = run_mode(actor, env, n, 0, max_steps, bar, plot_envs=plot_envs or set())
-        finally:
-            env.close()
-    for r in recs:
+    for r in res.records:
         k = r["env"] // e
         r.update({"case": cases[k].name, "group": cases[k].group, "episode": r["env"] % e,
                   "case_speed_ms": cases[k].speed_ms})
-    recs.sort(key=lambda r: r["env"])
-    return FlightResult(recs, starts, targets, trajs)
-
-
-def escape_settings(overrides: dict[str, float]) -> dict[str, Any]:
-    """``{"detour_s": 6}`` -> ``{"escape_detour_s": 6.0}``, the ``ShieldConfig`` fields of the stuck recovery;
-    raises ValueError naming the known keys for any other."""
-    from trainer.config import ShieldConfig
-
-    known = {f.name.removeprefix("escape_"): f for f in dataclasses.fields(ShieldConfig)
-             if f.name.startswith("escape_")}
-    bad = sorted(set(overrides) - set(known))
-    if bad:
-        raise ValueError(f"escape settings {bad} unknown; known: {sorted(known)}")
-    return {f"escape_{k}": type(getattr(ShieldConfig(), f"escape_{k}"))(v) for k, v in overrides.items()}
+    return res
 
 
 def json_safe(x: Any) -> Any:
@@ -177,8 +98,7 @@ def json_safe(x: Any) -> Any:
 def rates(records: list[dict[str, Any]]) -> dict[str, float]:
     """Success / collision / timeout / out-of-bounds shares of ``records``."""
     n = max(len(records), 1)
-    return {f"{o}_rate": sum(r["outcome"] == o for r in records) / n
-            for o in ("success", "collision", "timeout", "out_of_bounds")}
+    return {f"{o}_rate": sum(r["outcome"] == o for r in records) / n for o in OUTCOMES}
 
 
 def cfd_field(case: FlightCase, cfd_case: Any) -> WindField:

@@ -155,7 +155,7 @@ def main() -> None:
     torch.set_num_threads(1)
     secs = 1.0 if args.quick else 4.0
     warm = 5 if args.quick else 30
-    task = TaskConfig(wind_mode="random", speed_range_ms=(1.3, 20.0))
+    task = TaskConfig(wind_mode="random")            # the inlet speeds of INLET_SPEED_RANGE_MS
     base = SimConfig(seed=args.seed, wind_source="uniform", task=task, n_layouts=256)
     rows = []
     plan = [("oracle", n, 1) for n in (1, 16, 64, 256)] + [("oracle", 64, 2), ("oracle", 256, 2),

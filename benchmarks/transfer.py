@@ -46,7 +46,7 @@ import numpy as np
 from protocol.client import ClientConfig, WindClient
 from protocol.codec import encode
 from protocol.config import ZenohSessionConfig
-from protocol.layout import Layout, WindCondition, random_layout
+from protocol.layout import INLET_SPEED_RANGE_MS, Layout, WindCondition, random_layout
 from protocol.schemas import WindFieldReply
 from protocol.transfer import PrefetchTransfer, SequentialTransfer, TransferConfig, WindTransfer
 from wind_server.backends import emulate
@@ -124,7 +124,7 @@ def _draw_fn(seed: int) -> Callable[[int], tuple[Layout, WindCondition]]:
     rng = np.random.default_rng(seed)
     layouts = [random_layout(seed + i) for i in range(4)]
     return lambda env: (layouts[int(rng.integers(len(layouts)))],
-                        WindCondition(float(rng.uniform(0, 360)), float(rng.uniform(1.3, 20.0))))
+                        WindCondition(float(rng.uniform(0, 360)), float(rng.uniform(*INLET_SPEED_RANGE_MS))))
 
 
 class RLSide:
@@ -149,7 +149,7 @@ def _real_sim_row(cfg: BenchConfig, client: WindClient, wire_model: str, model_m
     from sim_server.wind import ProtocolWind, UniformWind
 
     def make(wind, steps: int) -> DistrictVecEnv:
-        task = TaskConfig(wind_mode="none", max_episode_s=steps / 5.0)  # no drift: boundaries coincide
+        task = TaskConfig(wind_mode="none", max_episode_s=steps * SimConfig().dt_control_s)  # boundaries coincide
         return DistrictVecEnv(SimConfig(num_envs=cfg.num_envs, seed=cfg.seed, n_layouts=8, task=task), wind=wind)
 
     probe = make(UniformWind(), 1000)

@@ -8,7 +8,7 @@ from typing import Any
 
 import numpy as np
 
-COLOURS = {"success": "#ff2d95", "collision": "red", "timeout": "orange", "out_of_bounds": "purple"}
+from trainer.plots import PATH_COLOURS as COLOURS
 
 
 def _rows(items: list, fields: dict, res: dict) -> list[tuple[Any, dict, dict]]:

@@ -31,9 +31,8 @@ import zenoh
 
 from protocol import keys
 from protocol.codec import CodecError, decode, encode
-from protocol.layout import Layout, WindCondition
+from protocol.layout import DEFAULT_GRID_N, Layout, WindCondition
 from protocol.schemas import (
-    DEFAULT_GRID_N,
     ErrorCode,
     ErrorReply,
     HealthReply,

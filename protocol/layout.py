@@ -32,9 +32,15 @@ MAX_BUILDINGS = 256
 """Largest number of buildings a reader accepts (a real-city grid of 16 x 16 blocks fits)."""
 DISTRICT_SIZE_M = 914.4
 """Default district side: 3000 ft."""
+DEFAULT_GRID_N = 128
+"""Cells per side of a district's wind grid (N x N, dx = L / N): the surrogate's, the OpenFOAM sampling's and the
+simulator's default, defined here only."""
 FT_TO_M = 0.3048
 MAX_WIND_SPEED_MS = 100.0
-"""Readers reject inlet speeds above this (the training distribution is 1.3-20 m/s)."""
+"""Readers reject inlet speeds above this (the training distribution is INLET_SPEED_RANGE_MS)."""
+INLET_SPEED_RANGE_MS: tuple[float, float] = (1.3, 20.0)
+"""The inlet (free-stream) speeds the project trains and evaluates in, m/s (the paper's range): the one home of
+this fact (the curriculum, the tasks, the wind server's training data and the benchmarks import it)."""
 DISTRICT_RANGE_M = (50.0, 20_000.0)
 """Sensible district sides a reader accepts (a 50 m district holds one building; 20 km is a whole city)."""
 _UNITS = {"m": 1.0, "ft": FT_TO_M}
@@ -265,7 +271,7 @@ def cell_centres_m(n: int, district_size_m: float = DISTRICT_SIZE_M) -> np.ndarr
     return (np.arange(n) + 0.5) * (district_size_m / n)
 
 
-def rasterize_solid(layout: Layout, n: int = 128) -> np.ndarray:
+def rasterize_solid(layout: Layout, n: int = DEFAULT_GRID_N) -> np.ndarray:
     """(n, n) uint8 ``[iy, ix]`` mask: 1 where the cell CENTRE lies in a building (inclusive edges, like
     OpenFOAM's boxToCell), 0 in air."""
     c = cell_centres_m(n, layout.district_size_m)

@@ -30,13 +30,12 @@ from typing import TYPE_CHECKING, Union
 
 import numpy as np
 
-from protocol.layout import DISTRICT_RANGE_M, DISTRICT_SIZE_M
+from protocol.layout import DEFAULT_GRID_N, DISTRICT_RANGE_M, DISTRICT_SIZE_M
 
 if TYPE_CHECKING:  # runtime import is lazy so that this module loads on its own
     from protocol.layout import Layout, WindCondition
 
 SCHEMA_VERSION = 1
-DEFAULT_GRID_N = 128
 _DISTRICT_SIZE_M = DISTRICT_SIZE_M
 
 

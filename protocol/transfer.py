@@ -29,8 +29,8 @@ from dataclasses import dataclass
 from typing import Callable, Sequence
 
 from protocol.client import PendingReply, SlotLostError, WindClient, WindUnavailableError
-from protocol.layout import Layout, WindCondition
-from protocol.schemas import DEFAULT_GRID_N, PrefetchAck, WindField, WindFieldReply
+from protocol.layout import DEFAULT_GRID_N, Layout, WindCondition
+from protocol.schemas import PrefetchAck, WindField, WindFieldReply
 
 Draw = Callable[[int], tuple[Layout, WindCondition]]
 Episode = tuple[Layout, WindCondition, WindField]

@@ -12,6 +12,8 @@ import math
 from dataclasses import asdict, dataclass, field, fields, replace
 from typing import Any
 
+from protocol.layout import DEFAULT_GRID_N, INLET_SPEED_RANGE_MS
+
 WIND_MODES = ("none", "random", "headwind")
 PERCEPTION_MODES = ("oracle", "camera")
 WIND_SOURCES = ("none", "uniform", "field", "cfd_pool")
@@ -98,7 +100,7 @@ class TaskConfig:
     """
 
     wind_mode: str = "random"
-    speed_range_ms: tuple[float, float] = (1.3, 20.0)
+    speed_range_ms: tuple[float, float] = INLET_SPEED_RANGE_MS
     retry_on_timeout: bool = False
     stuck_penalty: bool = False
     max_episode_s: float = 180.0
@@ -153,7 +155,7 @@ class SimConfig:
     cfd_pool_file: str | None = None
     cfd_pool_symmetries: int = 8
     cfd_pool_env_fraction: float = 1.0  # share of the envs on the pool (the rest: random layouts, other wind)
-    wind_grid_n: int = 128
+    wind_grid_n: int = DEFAULT_GRID_N
     spawn_margin_m: float = 15.0        # spawn/target this far inside the district edge
     spawn_clearance_m: float = 8.0      # and at least this far from any building
     spawn_min_clearance_m: float = 3.0  # where no point is that clear (street grids): street mouths this clear

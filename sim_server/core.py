@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import math
 from collections import deque
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
@@ -19,14 +20,21 @@ from sim_server.config import SimConfig, TaskConfig
 from sim_server.district import LayoutProvider, heights_of, sample_start_target
 from sim_server.dynamics import ForceModel, clip_actions
 from sim_server.observation import build_observation
+from sim_server.outcomes import Outcome
 from sim_server.perception import OraclePerception, boxes_of
 from sim_server.reward import TERMS, reward_terms
 from sim_server.wind import SplitWind, WindGrid, WindSource, make_wind_source, sample_field
 from sim_server.world import PyBulletWorld
 
+# the step's per-env flags (``step``'s info) behind each outcome
+OUTCOME_FLAGS = {Outcome.SUCCESS: "reached", Outcome.COLLISION: "collided", Outcome.OUT_OF_BOUNDS: "out_of_bounds",
+                 Outcome.TIMEOUT: "timeout"}
+
 
 class DistrictCore:
-    def __init__(self, cfg: SimConfig, wind: WindSource | None = None, num_envs: int | None = None) -> None:
+    def __init__(self, cfg: SimConfig, wind: WindSource | None = None, num_envs: int | None = None,
+                 layouts: Sequence[Layout] | None = None) -> None:
+        """``layouts``: env i flies ``layouts[i % len]`` (``Layout`` objects; instead of ``cfg.env_layout_files``)."""
         self.cfg = cfg
         n = self.n = int(num_envs or cfg.num_envs)
         self.rng = np.random.default_rng(cfg.seed)
@@ -34,7 +42,8 @@ class DistrictCore:
         self.pool: CfdPool | None = CfdPool(cfg.cfd_pool_file, cfg.cfd_pool_symmetries) if cfg.cfd_pool_file else None
         k_pool = cfg.pool_envs(n)
         self.provider = LayoutProvider(cfg.layout_file, cfg.layout_seed0, cfg.n_layouts, cfg.layout_cache,
-                                       cfg.env_layout_files, pool=self.pool, pool_envs=k_pool if k_pool < n else None)
+                                       cfg.env_layout_files, pool=self.pool, pool_envs=k_pool if k_pool < n else None,
+                                       env_layouts=layouts)
         self.camera_mode = cfg.perception.mode == "camera"
         self.world = PyBulletWorld(n, cfg.drone, cfg.dt_physics_s)
         self.offsets = self.world.offsets_m
@@ -312,10 +321,8 @@ class DistrictCore:
     def episode_summary(self, ids: np.ndarray, info: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
         """Per-episode values for the finished envs ``ids`` (before they are reset)."""
         out = {f"Episode_Reward/{k}": self.ep_terms[k][ids].copy() for k in TERMS}
-        out["Metrics/success_rate"] = info["reached"][ids].astype(np.float64)
-        out["Metrics/collision_rate"] = info["collided"][ids].astype(np.float64)
-        out["Metrics/out_of_bounds_rate"] = info["out_of_bounds"][ids].astype(np.float64)
-        out["Metrics/timeout_rate"] = info["timeout"][ids].astype(np.float64)
+        for outcome, flag in OUTCOME_FLAGS.items():
+            out[outcome.metric_key] = info[flag][ids].astype(np.float64)
         out["Metrics/episode_time_s"] = self.steps[ids] * self.cfg.dt_control_s
         out["Metrics/path_m"] = self.path_m[ids].copy()
         out["Metrics/entered_strong_wind"] = self.entered_strong[ids].astype(np.float64)

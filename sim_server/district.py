@@ -11,6 +11,7 @@ mouths of that side, with the clearance the street allows (at least ``spawn_min_
 from __future__ import annotations
 
 from collections import OrderedDict
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
@@ -47,12 +48,15 @@ def rect_distance(px: np.ndarray, py: np.ndarray, rects: np.ndarray) -> np.ndarr
 
 class LayoutProvider:
     """Layouts by seed (``random_layout``) with an LRU cache, one fixed layout file for every draw, or one fixed
-    file per env (``env_layout_files``: env i flies file ``i % len``; a benchmark flying many cases in one batch)."""
+    layout per env (``env_layouts``, ``Layout`` objects, or ``env_layout_files``: env i flies entry ``i % len``; a
+    batch flying many cases at once)."""
 
     def __init__(self, layout_file: str | None, seed0: int, n_layouts: int, cache: int,
-                 env_layout_files: tuple[str, ...] = (), pool: Any = None, pool_envs: int | None = None) -> None:
+                 env_layout_files: tuple[str, ...] = (), pool: Any = None, pool_envs: int | None = None,
+                 env_layouts: Sequence[Layout] | None = None) -> None:
         """``pool``: a ``sim_server.cfd_pool.CfdPool`` to draw the layouts from (its cases' own layouts); with
-        ``pool_envs`` only envs ``0 .. pool_envs - 1`` do, the others draw random layouts."""
+        ``pool_envs`` only envs ``0 .. pool_envs - 1`` do, the others draw random layouts. ``env_layouts``
+        (objects) take the place of ``env_layout_files`` (files); give one or the other."""
         self.pool = pool
         self.pool_envs = pool_envs
         self.fixed: Layout | None = None
@@ -64,6 +68,10 @@ class LayoutProvider:
             if f not in per_file:
                 per_file[f] = load_layout_file(f)[0]
         self.per_env: list[Layout] = [per_file[f] for f in env_layout_files]
+        if env_layouts is not None:
+            if self.per_env:
+                raise ValueError("LayoutProvider: give env_layouts (objects) or env_layout_files (files), not both")
+            self.per_env = list(env_layouts)
         self.seed0, self.n_layouts, self.cache_size = int(seed0), int(n_layouts), int(cache)
         self._cache: OrderedDict[int, Layout] = OrderedDict()
 

@@ -17,7 +17,6 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-import tempfile
 from dataclasses import asdict, replace
 from pathlib import Path
 
@@ -26,7 +25,7 @@ import numpy as np
 from protocol.layout import Layout, WindCondition
 from protocol.schemas import WindField
 from sim_server.config import PerceptionConfig, SimConfig, TaskConfig
-from sim_server.core import DistrictCore
+from sim_server.core import OUTCOME_FLAGS, DistrictCore
 from sim_server.wind import FieldFileWind, UniformWind, WindSource
 
 
@@ -105,8 +104,8 @@ def near_any(core: DistrictCore, i: int, radius_m: float) -> bool:
 DEFAULT_CASE = Path(__file__).resolve().parents[1] / "data/cfd/openfoam-urans-128/case_0002000.npz"  # committed
 
 
-def _setup(args: argparse.Namespace) -> tuple[SimConfig, WindSource, str]:
-    tmp = Path(tempfile.mkdtemp(prefix="windsar_render_"))
+def _setup(args: argparse.Namespace) -> tuple[SimConfig, WindSource, str, list[Layout] | None]:
+    """(config, wind source, what is flown, the case's layout for the env or None)."""
     if args.layout or args.case in ("", "none"):
         args.case = None
     if args.case:
@@ -119,13 +118,11 @@ def _setup(args: argparse.Namespace) -> tuple[SimConfig, WindSource, str]:
                           wind=wind, model="openfoam")
         if layout.heights_m is None:
             layout = Layout(layout.buildings_m, 61.0 + (np.arange(layout.n_buildings) * 37 % 61), layout.district_size_m)
-        lf = tmp / "layout.json"
-        lf.write_text(json.dumps(layout.to_json_dict(wind)))
-        return SimConfig(num_envs=1, seed=args.seed, layout_file=str(lf)), FieldFileWind(field), f"case {args.case}"
+        return SimConfig(num_envs=1, seed=args.seed), FieldFileWind(field), f"case {args.case}", [layout]
     if args.layout:
         src = FieldFileWind(args.wind_field) if args.wind_field else UniformWind()
-        return SimConfig(num_envs=1, seed=args.seed, layout_file=args.layout), src, f"layout {args.layout}"
-    return SimConfig(num_envs=1, seed=args.seed), UniformWind(), f"random layout, seed {args.seed}"
+        return SimConfig(num_envs=1, seed=args.seed, layout_file=args.layout), src, f"layout {args.layout}", None
+    return SimConfig(num_envs=1, seed=args.seed), UniformWind(), f"random layout, seed {args.seed}", None
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -146,10 +143,10 @@ def main(argv: list[str] | None = None) -> int:
         print("render_episode: --wind-field needs --layout (the field's district)", file=sys.stderr)
         return 2
     try:
-        cfg, source, what = _setup(args)
+        cfg, source, what, layouts = _setup(args)
         cfg = replace(cfg, perception=PerceptionConfig(mode=args.perception),
                       task=TaskConfig(wind_mode="random", speed_range_ms=(8.0, 14.0), max_episode_s=args.max_s))
-        core = DistrictCore(cfg, wind=source)
+        core = DistrictCore(cfg, wind=source, layouts=layouts)
     except (OSError, ValueError, KeyError) as e:
         print(f"render_episode: cannot load the input: {e}", file=sys.stderr)
         return 2
@@ -171,7 +168,7 @@ def main(argv: list[str] | None = None) -> int:
             core.perceive()
             if term[0] or trunc[0]:
                 break
-        outcome = next((k for k in ("reached", "collided", "out_of_bounds", "timeout") if info[k][0]), "running")
+        outcome = next((o.value for o, flag in OUTCOME_FLAGS.items() if info[flag][0]), "running")
         _plot(core, np.array(path), snaps, args, what, outcome)
         meta = {"outcome": outcome, "steps": len(path) - 1, "time_s": (len(path) - 1) * cfg.dt_control_s,
                 "input": what, "wind": asdict(core.winds[0]) if core.winds[0] else None,

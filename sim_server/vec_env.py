@@ -11,7 +11,7 @@ Usage (trainer)::
     env = DistrictVecEnv(cfg, wind=FieldFileWind("case.npz"))               # fixed field (with cfg.layout_file)
     env = DistrictVecEnv(cfg, wind=ProtocolWind(client, TransferConfig(...), prefetch=True))  # wind server
     env.set_task(TaskConfig(wind_mode="none"))            # phase 1; applies at each env's next reset
-    env.set_task(TaskConfig(wind_mode="random", speed_range_ms=(1.3, 20.0)))                  # phase 2 / 4
+    env.set_task(TaskConfig(wind_mode="random"))  # phase 2 / 4 (inlet speeds INLET_SPEED_RANGE_MS)
     env.set_task(TaskConfig(wind_mode="headwind", retry_on_timeout=True, stuck_penalty=True))  # phase 3
     obs = env.get_observations()      # TensorDict {"policy": (N, 87) float32, "district_m": (N, 1) side in m}
     obs, rew, dones, extras = env.step(actions)           # actions (N, 3) any real values; clipped to [-1, 1] here
@@ -29,7 +29,8 @@ Usage (trainer)::
 * Attributes: ``num_envs``, ``num_actions`` (3), ``num_obs`` (87), ``device``, ``cfg`` (the SimConfig),
   ``max_episode_length`` (steps, of the current task), ``episode_length_buf`` (long tensor), ``step_dt`` (s).
 * Layouts: random districts from a pool of ``SimConfig.n_layouts`` (default 1024) seeds, generated on first use
-  (~3 ms each; ``env.warm_layouts()`` does all now), or ``SimConfig.layout_file`` for every env. The pool is
+  (~3 ms each; ``env.warm_layouts()`` does all now), or ``SimConfig.layout_file`` for every env, or
+  ``DistrictVecEnv(cfg, layouts=[...])``: env i flies ``layouts[i % len]`` (a batch of fixed cases). The pool is
   finite because pybullet cannot free collision shapes (~32 KB kept per distinct district). With a prefetching
   wind source, ``set_task`` reaches an env one episode later (its next layout and wind were already drawn).
 * Observation layout: sim_server/observation.py. Reward: sim_server/reward.py. Dynamics: sim_server/dynamics.py.
@@ -42,11 +43,14 @@ Usage (trainer)::
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import numpy as np
 import torch
 from rsl_rl.env import VecEnv
 from tensordict import TensorDict
 
+from protocol.layout import Layout
 from sim_server.config import SimConfig, TaskConfig
 from sim_server.core import DistrictCore
 from sim_server.observation import DISTRICT_KEY, OBS_DIM
@@ -56,7 +60,9 @@ from sim_server.workers import WorkerPool
 
 
 class DistrictVecEnv(VecEnv):
-    def __init__(self, cfg: SimConfig, wind: WindSource | None = None) -> None:
+    def __init__(self, cfg: SimConfig, wind: WindSource | None = None,
+                 layouts: Sequence[Layout] | None = None) -> None:
+        """``layouts``: env i flies ``layouts[i % len]`` (``protocol.layout.Layout`` objects, in-process only)."""
         self.cfg = cfg
         self.num_envs = cfg.num_envs
         self.num_actions = 3
@@ -68,10 +74,12 @@ class DistrictVecEnv(VecEnv):
         self.pool: WorkerPool | None = None
         self.core: DistrictCore | None = None
         if cfg.workers > 1:
+            if layouts is not None:
+                raise ValueError("DistrictVecEnv: layouts are assigned by global env id; use workers=1 with them")
             self.pool = WorkerPool(cfg, wind, cfg.workers)
             self._obs = self.pool.obs
         else:
-            self.core = DistrictCore(cfg, wind)
+            self.core = DistrictCore(cfg, wind, layouts=layouts)
             self.core.reset(np.arange(self.num_envs))
             self._obs = self.core.observe()
 

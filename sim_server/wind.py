@@ -25,7 +25,7 @@ from typing import Any, Callable, Sequence
 
 import numpy as np
 
-from protocol.layout import DISTRICT_SIZE_M, Layout, WindCondition
+from protocol.layout import DEFAULT_GRID_N, DISTRICT_SIZE_M, Layout, WindCondition
 from protocol.schemas import WindField
 
 DrawFn = Callable[[int], tuple[Layout, WindCondition]]
@@ -80,7 +80,7 @@ class NoWind(WindSource):
 class UniformWind(WindSource):
     name = "uniform"
 
-    def __init__(self, n: int = 128) -> None:
+    def __init__(self, n: int = DEFAULT_GRID_N) -> None:
         super().__init__()
         self.n = int(n)
 
@@ -244,7 +244,7 @@ class SplitWind(WindSource):
                 "rest": self.rest.describe()}
 
 
-def make_wind_source(kind: str, grid_n: int = 128, field_file: str | None = None) -> WindSource:
+def make_wind_source(kind: str, grid_n: int = DEFAULT_GRID_N, field_file: str | None = None) -> WindSource:
     """Build a local source by name: "none" | "uniform" | "field" (needs ``field_file``)."""
     if kind == "none":
         return NoWind()
@@ -264,7 +264,7 @@ class WindGrid:
     nearest edge value is used (clamped).
     """
 
-    def __init__(self, num_envs: int, grid_n: int = 128) -> None:
+    def __init__(self, num_envs: int, grid_n: int = DEFAULT_GRID_N) -> None:
         self.n_envs, self.g = int(num_envs), int(grid_n)
         self.ux = np.zeros((num_envs, self.g, self.g), np.float32)
         self.uy = np.zeros((num_envs, self.g, self.g), np.float32)

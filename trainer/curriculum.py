@@ -1,6 +1,6 @@
 """The four-phase curriculum of the paper (section 4.3), advancing on success-rate thresholds.
 
-Phases (``task_for_phase`` gives the sim's ``TaskConfig`` fields):
+Phases (``task_for_phase`` gives the sim's ``TaskConfig``, from the registry ``sim_server.tasks``):
   1. buildings, no wind;
   2. random wind from the wind server: direction 0-360 deg, speed ``speed_range_ms`` (1.3-20 m/s);
   3. headwinds against the flight direction; after a timeout the same environment (layout, wind, drone state)
@@ -23,23 +23,14 @@ from __future__ import annotations
 
 import math
 from collections import deque
-from dataclasses import dataclass
 from typing import Any
 
+from sim_server.config import TaskConfig
+from sim_server.tasks import task
 from trainer.config import CurriculumConfig
 
 # phase-4 task cycle, one entry per iteration
 PHASE4_CYCLE: tuple[str, ...] = ("random", "headwind", "none", "random", "headwind")
-
-
-@dataclass(frozen=True)
-class PhaseTask:
-    """What the env should do in one iteration (the sim's TaskConfig fields)."""
-
-    wind_mode: str                  # none | random | headwind
-    retry_on_timeout: bool
-    stuck_penalty: bool
-    speed_range_ms: tuple[float, float]
 
 
 def phase_needs_wind(phase: int) -> bool:
@@ -49,19 +40,14 @@ def phase_needs_wind(phase: int) -> bool:
     return phase >= 2
 
 
-def task_for_phase(phase: int, iteration_in_phase: int, cfg: CurriculumConfig) -> PhaseTask:
-    """The task of ``phase`` (1..4) at its ``iteration_in_phase``-th iteration."""
-    lo, hi = cfg.speed_range_ms
-    sr = (lo, hi)
-    if phase == 1:
-        return PhaseTask("none", False, False, sr)
-    if phase == 2:
-        return PhaseTask("random", False, False, sr)
-    if phase == 3:
-        return PhaseTask("headwind", True, True, sr)
+def task_for_phase(phase: int, iteration_in_phase: int, cfg: CurriculumConfig) -> TaskConfig:
+    """The registered task (``sim_server.tasks``) of ``phase`` (1..4) at its ``iteration_in_phase``-th iteration,
+    with the curriculum's inlet speed range."""
+    if phase in (1, 2, 3):
+        return task(f"phase{phase}", speed_range_ms=tuple(cfg.speed_range_ms))
     if phase == 4:
         mode = PHASE4_CYCLE[iteration_in_phase % len(PHASE4_CYCLE)]
-        return PhaseTask(mode, mode != "none", mode != "none", sr)
+        return task(f"phase4/{mode}", speed_range_ms=tuple(cfg.speed_range_ms))
     raise ValueError(f"phase must be 1..4, got {phase}")
 
 
@@ -96,7 +82,7 @@ class Curriculum:
         """Success rate over the current window (nan when empty)."""
         return sum(self.window) / len(self.window) if self.window else float("nan")
 
-    def task(self) -> PhaseTask:
+    def task(self) -> TaskConfig:
         return task_for_phase(self.phase, self.iterations_in_phase, self.cfg)
 
     def learning_rate(self) -> float:

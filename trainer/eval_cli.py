@@ -1,6 +1,7 @@
-"""Command line of ``python -m trainer.evaluate``: parsing and every input check that needs no torch.
+"""Command line of ``python -m trainer.evaluate``: parsing into ``flight.config.EvalConfig`` and every input
+check that needs no torch.
 
-Everything here imports only the standard library, numpy and ``protocol.layout``, so a bad argument or file is
+Everything here imports only the standard library, numpy, ``protocol`` and the configs, so a bad argument or file is
 reported in well under 2 s, before the simulator, torch or a wind server start: one line that names the flag and
 the file (``InputError``), exit status 2.
 """
@@ -10,83 +11,77 @@ from __future__ import annotations
 import argparse
 import math
 import zipfile
+from collections.abc import Iterable
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
+from flight.config import (
+    PERCEPTION_CHOICES,
+    PILOT_CHOICES,
+    PRECISION_CHOICES,
+    TRISTATE,
+    WIND_CHOICES,
+    EvalConfig,
+)
+from protocol.dataclass_cli import add_dataclass_args, dataclass_from_args
 from protocol.layout import DISTRICT_SIZE_M
+from sim_server.outcomes import parse_outcomes
 
-OUTCOMES = ("success", "collision", "timeout", "out_of_bounds")
-DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
+HELPS = {
+    "checkpoint": "policy checkpoint written by trainer.train",
+    "episodes": "episodes in all (split none:random:headwind 1:2:2)",
+    "seed": "evaluation seed (layouts, start/target, wind draws)",
+    "layout": "layout JSON (docs/DESIGN.md) flown in every episode",
+    "wind_field": "npz with Ux, Uy (and dx_m) flown in every windy episode instead of asking the wind server",
+    "wind": "wind source when no --wind-field is given",
+    "out": "directory for eval.json and eval_traj_*.png",
+    "num_envs": "vectorised envs (episodes are split over them)",
+    "plots": "trajectory PNGs to write",
+    "plot_outcomes": "plot only episodes with these outcomes, comma-separated (e.g. timeout,out_of_bounds): every "
+                     "trajectory is kept in memory and the first --plots matching ones are drawn",
+    "wind_endpoint": "zenoh endpoint of the wind server",
+    "wind_precision": "arithmetic of the surrogate server this run starts (fp32: the same figures on every CPU)",
+    "pilot": "expert: fly the privileged planning pilot (trainer/expert.py) as a reference instead; hybrid: the "
+             "policy until it is stuck, then that planner (trainer/hybrid.py) in the field this run flies (the wind "
+             "server's, or --wind-field's: the planner then knows the flown wind; benchmarks.pilots_cfd --hybrid "
+             "plans in the surrogate and flies OpenFOAM's)",
+    "map_filter": "K: the safety filter also respects the K nearest building footprints of the district's map "
+                  "(ShieldConfig.map_keep), not only what the drone perceives; 0 = perception only",
+    "shield": "the safety filter (trainer/shield.py): as the checkpoint's config says, or forced on/off",
+    "escape": "the stuck recovery on top of the pilot (trainer/escape.py; needs the filter): as the checkpoint's "
+              "config says (off unless trained with it), or forced on/off",
+    "stochastic": "sample actions from the policy's Gaussian (seeded by --seed) instead of flying its mean",
+    "max_episode_s": "time limit in s (default: the training one)",
+    "feasibility": "replay every episode with the privileged planner (cached in runs/eval_cache) and report "
+                   "success_rate_feasible: the policy's success on the episodes the planner wins",
+    "perception": "the boxes the pilot (and the safety filter) sees: exact (oracle) or lifted from the front depth "
+                  "camera's image (camera, the paper's sensing; ~10x slower); default: what the checkpoint was "
+                  "trained with",
+    "workers": "simulator worker processes (> 1 only with a local wind: --wind none|uniform or --wind-field)",
+}
+CHOICES: dict[str, Iterable[Any]] = {"wind": WIND_CHOICES, "wind_precision": PRECISION_CHOICES, "pilot": PILOT_CHOICES, "shield": TRISTATE,
+           "escape": TRISTATE, "perception": PERCEPTION_CHOICES}
 
 
 class InputError(ValueError):
     """A command-line argument or input file is wrong; the message names the flag (and the file)."""
 
 
-def parse_outcomes(text: str | None) -> tuple[str, ...]:
-    """``"timeout,collision"`` -> ("timeout", "collision"); raises ValueError naming an unknown outcome."""
-    if not text:
-        return ()
-    names = tuple(t.strip() for t in text.split(",") if t.strip())
-    bad = [n for n in names if n not in OUTCOMES]
-    if bad:
-        raise ValueError(f"--plot-outcomes: unknown outcome(s) {bad}; choose from {list(OUTCOMES)}")
-    return names
-
-
 def build_parser() -> argparse.ArgumentParser:
+    """The flags of ``EvalConfig``'s fields (``protocol.dataclass_cli``), with their defaults."""
     ap = argparse.ArgumentParser(
         prog="python -m trainer.evaluate", formatter_class=argparse.ArgumentDefaultsHelpFormatter,
         description="Evaluate a WindSAR pilot on unseen districts in the full phase-4 wind; prints one JSON line "
                     "last (docs/DESIGN.md, command 2).")
-    ap.add_argument("--checkpoint", default="checkpoints/policy.pt", help="policy checkpoint written by trainer.train")
-    ap.add_argument("--episodes", type=int, default=200, help="episodes in all (split none:random:headwind 1:2:2)")
-    ap.add_argument("--seed", type=int, default=0, help="evaluation seed (layouts, start/target, wind draws)")
-    ap.add_argument("--layout", default=None, help="layout JSON (docs/DESIGN.md) flown in every episode")
-    ap.add_argument("--wind-field", default=None, help="npz with Ux, Uy (and dx_m) flown in every windy episode "
-                                                       "instead of asking the wind server")
-    ap.add_argument("--wind", choices=("surrogate", "none", "uniform", "analytic"), default="surrogate",
-                    help="wind source when no --wind-field is given")
-    ap.add_argument("--out", default="runs/eval", help="directory for eval.json and eval_traj_*.png")
-    ap.add_argument("--num-envs", type=int, default=25, help="vectorised envs (episodes are split over them)")
-    ap.add_argument("--plots", type=int, default=6, help="trajectory PNGs to write")
-    ap.add_argument("--plot-outcomes", default=None,
-                    help="plot only episodes with these outcomes, comma-separated (e.g. timeout,out_of_bounds): "
-                         "every trajectory is kept in memory and the first --plots matching ones are drawn")
-    ap.add_argument("--wind-endpoint", default=DEFAULT_ENDPOINT, help="zenoh endpoint of the wind server")
-    ap.add_argument("--wind-precision", choices=("fp32", "bf16", "auto"), default="fp32",
-                    help="arithmetic of the surrogate server this run starts (fp32: the same figures on every CPU)")
-    ap.add_argument("--pilot", choices=("policy", "expert", "hybrid"), default="policy",
-                    help="expert: fly the privileged planning pilot (trainer/expert.py) as a reference instead; "
-                         "hybrid: the policy until it is stuck, then that planner (trainer/hybrid.py) in the field "
-                         "this run flies (the wind server's, or --wind-field's: the planner then knows the flown "
-                         "wind; benchmarks.pilots_cfd --hybrid plans in the surrogate and flies OpenFOAM's)")
-    ap.add_argument("--map-filter", type=int, default=0, metavar="K",
-                    help="the safety filter also respects the K nearest building footprints of the district's map "
-                         "(ShieldConfig.map_keep), not only what the drone perceives; 0 = perception only")
-    ap.add_argument("--shield", choices=("config", "on", "off"), default="config",
-                    help="the safety filter (trainer/shield.py): as the checkpoint's config says, or forced on/off")
-    ap.add_argument("--escape", choices=("config", "on", "off"), default="config",
-                    help="the stuck recovery on top of the pilot (trainer/escape.py; needs the filter): as the "
-                         "checkpoint's config says (off unless trained with it), or forced on/off")
-    ap.add_argument("--stochastic", action="store_true",
-                    help="sample actions from the policy's Gaussian (seeded by --seed) instead of flying its mean")
-    ap.add_argument("--max-episode-s", type=float, default=None, help="time limit in s (default: the training one)")
-    ap.add_argument("--feasibility", action=argparse.BooleanOptionalAction, default=True,
-                    help="replay every episode with the privileged planner (cached in runs/eval_cache) and report "
-                         "success_rate_feasible: the policy's success on the episodes the planner wins")
-    ap.add_argument("--perception", choices=("oracle", "camera"), default=None,
-                    help="the boxes the pilot (and the safety filter) sees: exact (oracle) or lifted from the front "
-                         "depth camera's image (camera, the paper's sensing; ~10x slower); default: what the "
-                         "checkpoint was trained with")
-    ap.add_argument("--workers", type=int, default=1,
-                    help="simulator worker processes (> 1 only with a local wind: --wind none|uniform or --wind-field)")
+    add_dataclass_args(ap, EvalConfig, helps=HELPS, choices=CHOICES)
     return ap
 
 
-def parse_args(argv: list[str] | None) -> argparse.Namespace:
-    return build_parser().parse_args(argv)
+def parse_config(argv: list[str] | None) -> EvalConfig:
+    """``argv`` -> ``EvalConfig`` (argparse exits 2 on a malformed flag)."""
+    return dataclass_from_args(EvalConfig, build_parser().parse_args(argv))
 
 
 def check_checkpoint(path: str) -> None:
@@ -141,7 +136,7 @@ def check_wind_field(path: str) -> None:
         raise InputError(str(e)) from None
 
 
-def validate_inputs(args: argparse.Namespace) -> None:
+def validate_inputs(args: EvalConfig) -> None:
     """Every check that needs no torch and no simulator; raises InputError naming the flag (and file)."""
     from protocol.layout import LayoutError, load_layout_file
 

@@ -8,8 +8,7 @@ from typing import Any
 
 import numpy as np
 
-from trainer.eval_cli import OUTCOMES
-from trainer.feasibility import feasibility_summary
+from sim_server.outcomes import OUTCOMES
 
 
 def split_episodes(n: int, modes: tuple[str, ...]) -> dict[str, int]:
@@ -36,8 +35,7 @@ def summarize(records: list[dict[str, Any]]) -> dict[str, Any]:
     n = len(records)
     rate = {o: sum(r["outcome"] == o for r in records) / n if n else float("nan") for o in OUTCOMES}
     succ = [r for r in records if r["outcome"] == "success"]
-    return {"episodes": n, "success_rate": rate["success"], "collision_rate": rate["collision"],
-            "timeout_rate": rate["timeout"], "out_of_bounds_rate": rate["out_of_bounds"],
+    return {"episodes": n, **{f"{o}_rate": rate[o] for o in OUTCOMES},
             "mean_reward": float(np.mean(rew)) if (rew := [r["reward"] for r in records if "reward" in r]) else None,
             "mean_time_s": float(np.mean([r["time_s"] for r in succ])) if succ else None,
             "mean_path_m": float(np.mean([r["path_m"] for r in succ])) if succ else None,
@@ -51,3 +49,17 @@ def by_inlet_speed(records: list[dict[str, Any]], modes: dict[str, int], top_air
     return {f"{m}_inlet_{'le' if le else 'gt'}_{top_airspeed_ms:g}": summarize(
         [r for r in records if r["wind_mode"] == m and (r["inlet_speed_ms"] <= top_airspeed_ms) == le])
         for m in modes if m != "none" for le in (True, False)}
+
+
+def feasibility_summary(records: list[dict[str, Any]]) -> dict[str, Any]:
+    """Planner success and the policy's success on the planner's wins, for records carrying ``planner_outcome``
+    (trainer/feasibility.py; empty when none do)."""
+    rec = [r for r in records if r.get("planner_outcome")]
+    if not rec:
+        return {}
+    wins = [r for r in rec if r["planner_outcome"] == "success"]
+    both = sum(r["outcome"] == "success" for r in wins)
+    beyond = sum(r["outcome"] == "success" and r["planner_outcome"] != "success" for r in rec)
+    return {"planner_success_rate": len(wins) / len(rec), "feasible_episodes": len(wins),
+            "success_rate_feasible": both / len(wins) if wins else None,
+            "policy_wins_planner_lost": beyond}

@@ -5,7 +5,7 @@ the last ``window_s``); from then on, for the rest of its episode, that env flie
 trainer/expert.py in its map-informed form (it plans in a given field, the wind server's prediction, and
 corrects for that field's wind at its position or for the drift it measures, never for the simulator's wind),
 through the same safety filter. Evaluation-time only, like the recovery.
-It sits where :func:`trainer.evaluate.run_mode` expects a pilot (``pilot(obs)``, ``pilot.reset(dones)``).
+It sits where :func:`flight.loop.fly_episodes` expects a pilot (``pilot(obs)``, ``pilot.reset(dones)``).
 """
 
 from __future__ import annotations

@@ -9,8 +9,9 @@ from typing import Any
 
 import torch
 
-OUTCOME_KEYS = {"success": "Metrics/success_rate", "collision": "Metrics/collision_rate",
-                "timeout": "Metrics/timeout_rate", "out_of_bounds": "Metrics/out_of_bounds_rate"}
+from sim_server.outcomes import Outcome
+
+OUTCOME_KEYS = {o.value: o.metric_key for o in Outcome}     # outcome name -> the sim's per-episode log key
 
 
 class OutcomeCounter:

@@ -19,9 +19,14 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-TAGS = ("Train/mean_reward", "Metrics/success_rate", "Metrics/collision_rate", "Metrics/timeout_rate",
-        "Metrics/out_of_bounds_rate", "Curriculum/phase", "Curriculum/window_success_rate", "Wind/wait_s",
-        "Perf/total_fps")
+from sim_server.outcomes import Outcome  # noqa: E402
+
+TAGS = ("Train/mean_reward", *(o.metric_key for o in Outcome), "Curriculum/phase",
+        "Curriculum/window_success_rate", "Wind/wait_s", "Perf/total_fps")
+PATH_COLOURS: dict[str, str] = {Outcome.SUCCESS: "#ff2d95", Outcome.COLLISION: "red", Outcome.TIMEOUT: "orange",
+                                Outcome.OUT_OF_BOUNDS: "purple"}    # a flown path over the wind map, by outcome
+OUTCOME_COLOURS = {Outcome.SUCCESS: "tab:green", Outcome.COLLISION: "tab:red", Outcome.TIMEOUT: "tab:orange",
+                   Outcome.OUT_OF_BOUNDS: "tab:purple"}
 PHASE_COLOURS = {1: "#e8f1fb", 2: "#eaf7ea", 3: "#fdf1e4", 4: "#f3eafa"}
 
 
@@ -45,9 +50,8 @@ def read_scalars(logdir: str | Path, tags: tuple[str, ...] = TAGS) -> dict[str, 
     return {t: (np.array(sorted(d)), np.array([d[k] for k in sorted(d)])) for t, d in merged.items()}
 
 
-JSONL_KEYS = {"mean_reward": "Train/mean_reward", "success_rate": "Metrics/success_rate",
-              "collision_rate": "Metrics/collision_rate", "timeout_rate": "Metrics/timeout_rate",
-              "out_of_bounds_rate": "Metrics/out_of_bounds_rate", "phase": "Curriculum/phase",
+JSONL_KEYS = {"mean_reward": "Train/mean_reward", **{f"{o.value}_rate": o.metric_key for o in Outcome},
+              "phase": "Curriculum/phase",
               "window_success_rate": "Curriculum/window_success_rate", "wind_wait_s": "Wind/wait_s",
               "shield": "Safety/shield"}
 
@@ -127,8 +131,7 @@ def learning_curve(logdir: str | Path, out: str | Path, smooth: int = 10) -> Pat
         ax.legend(loc="lower right")
     ax = axes[1]
     _shade_phases(ax, s)
-    for tag, col in (("Metrics/success_rate", "tab:green"), ("Metrics/collision_rate", "tab:red"),
-                     ("Metrics/timeout_rate", "tab:orange"), ("Metrics/out_of_bounds_rate", "tab:purple")):
+    for tag, col in ((o.metric_key, c) for o, c in OUTCOME_COLOURS.items()):
         if tag in s:
             x, y = s[tag]
             ax.plot(x, _smooth(y, smooth), color=col, label=tag.split("/")[1].replace("_rate", ""))
@@ -192,14 +195,13 @@ def trajectory_plot(out: str | Path, buildings_m: np.ndarray, district_size_m: f
                   angles="xy", scale=max(float(speed.max()), 1e-3) / (L / n * step) * 1.2, width=0.002)
     for b in np.asarray(buildings_m):
         ax.add_patch(plt.Rectangle((b[0], b[1]), b[2] - b[0], b[3] - b[1], fc="#444444", ec="k", lw=0.5))
-    colours = {"success": "#ff2d95", "collision": "red", "timeout": "orange", "out_of_bounds": "purple"}
     for p, o, t in zip(paths_m, outcomes, targets_m):
         p = np.asarray(p)
-        ax.plot(p[:, 0], p[:, 1], color=colours.get(o, "white"), lw=1.6)
+        ax.plot(p[:, 0], p[:, 1], color=PATH_COLOURS.get(o, "white"), lw=1.6)
         ax.plot(p[0, 0], p[0, 1], "o", color="white", mec="k", ms=6)
         ax.plot(t[0], t[1], "*", color="#3399ff", mec="k", ms=13)
-        ax.plot(p[-1, 0], p[-1, 1], "x", color=colours.get(o, "white"), ms=8, mew=2)
-    handles = [plt.Line2D([], [], color=c, lw=2, label=k) for k, c in colours.items() if k in outcomes]
+        ax.plot(p[-1, 0], p[-1, 1], "x", color=PATH_COLOURS.get(o, "white"), ms=8, mew=2)
+    handles = [plt.Line2D([], [], color=c, lw=2, label=str(k)) for k, c in PATH_COLOURS.items() if k in outcomes]
     if handles:
         ax.legend(handles=handles, loc="upper left", fontsize=8)
     ax.set_xlim(0, L)

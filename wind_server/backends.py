@@ -18,8 +18,8 @@ from typing import Protocol, Sequence
 
 import numpy as np
 
-from protocol.layout import Layout, WindCondition, rasterize_solid
-from protocol.schemas import DEFAULT_GRID_N, WindField
+from protocol.layout import DEFAULT_GRID_N, Layout, WindCondition, rasterize_solid
+from protocol.schemas import WindField
 
 MODELS = ("surrogate", "analytic", "uniform")
 

@@ -36,7 +36,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from protocol.layout import Layout, WindCondition, cell_centres_m, rasterize_solid
+from protocol.layout import DEFAULT_GRID_N, Layout, WindCondition, cell_centres_m, rasterize_solid
 
 N_LABELS = 5
 LABEL_BUILDING, LABEL_AIR, LABEL_WALL, LABEL_INLET, LABEL_OUTLET = 0, 1, 2, 3, 4
@@ -69,7 +69,7 @@ def fill_courtyards(solid: np.ndarray) -> np.ndarray:
     return np.where(reach, 0, 1).astype(np.uint8)
 
 
-def solid_mask(layout: Layout, n: int = 128) -> np.ndarray:
+def solid_mask(layout: Layout, n: int = DEFAULT_GRID_N) -> np.ndarray:
     """(n, n) uint8 [iy, ix]: the CFD's solid cells (rasterised rectangles, closed courtyards filled)."""
     return fill_courtyards(rasterize_solid(layout, n))
 
@@ -107,7 +107,7 @@ def region_labels(solid: np.ndarray, wind: WindCondition) -> np.ndarray:
     return lab
 
 
-def building_distances(layout: Layout, n: int = 128) -> tuple[np.ndarray, np.ndarray]:
+def building_distances(layout: Layout, n: int = DEFAULT_GRID_N) -> tuple[np.ndarray, np.ndarray]:
     """Unsigned distance (metres) from every cell centre to the nearest building boundary, and that building's
     index: ((n, n) float64, (n, n) int64). With no buildings the distance is +inf and the index -1."""
     c = cell_centres_m(n, layout.district_size_m).astype(np.float32)
@@ -176,7 +176,7 @@ def ray_channels(solid: np.ndarray, wind: WindCondition, dx_m: float) -> np.ndar
     return np.stack([ray_distances_m(solid, e, dx_m) / RAY_MAX_M for e in dirs]).astype(np.float32)
 
 
-def input_channels(layout: Layout, wind: WindCondition, n: int = 128,
+def input_channels(layout: Layout, wind: WindCondition, n: int = DEFAULT_GRID_N,
                    solid: np.ndarray | None = None, channels: tuple[str, ...] = CHANNELS) -> np.ndarray:
     """(len(channels), n, n) float32 network input in the order of ``channels`` (``CHANNELS``, optionally
     followed by ``RAY_CHANNELS``). Distances are divided by L (rays by ``RAY_MAX_M``).

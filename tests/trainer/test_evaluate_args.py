@@ -2,7 +2,8 @@
 
 import pytest
 
-from trainer.evaluate import parse_outcomes, summarize
+from sim_server.outcomes import parse_outcomes
+from trainer.eval_summary import summarize
 
 
 def test_parse_outcomes() -> None:
@@ -27,10 +28,10 @@ def test_summarize_hand_computed() -> None:
 
 def test_wind_precision_reaches_the_server_command() -> None:
     from trainer.envs import WindLink
-    from trainer.evaluate import parse_args
+    from trainer.eval_cli import parse_config
     from trainer.wind_process import WindServerProcess
 
-    assert parse_args([]).wind_precision == "fp32"      # evaluation figures independent of the CPU
+    assert parse_config([]).wind_precision == "fp32"      # evaluation figures independent of the CPU
     cmd = WindServerProcess(WindLink("surrogate", precision="fp32").spec).command()
     assert cmd[cmd.index("--precision") + 1] == "fp32"
     assert "--precision" not in WindServerProcess(WindLink("analytic", precision="fp32").spec).command()
@@ -114,7 +115,7 @@ def test_checkpoint_that_runs_code_is_refused(tmp_path: Path) -> None:
     with zipfile.ZipFile(ck, "w") as z:   # the torch archive layout, with names the fast check looks for
         z.writestr("evil/data.pkl", pickle.dumps({"train_config": {}, "actor_state_dict": Evil()}, protocol=2))
         z.writestr("evil/version", "3\n")
-    from trainer.evaluate import load_actor
+    from trainer.pilots import load_actor
 
     with pytest.raises(ValueError, match="refused"):
         load_actor(ck, obs=None)
@@ -123,7 +124,7 @@ def test_checkpoint_that_runs_code_is_refused(tmp_path: Path) -> None:
 
 def test_escape_needs_the_filter() -> None:
     from trainer.config import TrainConfig
-    from trainer.evaluate import shield_config
+    from trainer.pilots import shield_config
 
     cfg = TrainConfig()                                   # filter on, stuck recovery off
     assert shield_config("config", cfg).escape is False

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from trainer.eval_cli import InputError, parse_args, validate_inputs
+from trainer.eval_cli import InputError, parse_config, validate_inputs
 from trainer.evaluate import evaluate
 
 REPO = Path(__file__).resolve().parents[2]
@@ -19,7 +19,7 @@ def test_evaluate_with_two_workers(tmp_path: Path, pilot: str) -> None:
     args = ["--pilot", pilot, "--checkpoint", str(REPO / "checkpoints/policy.pt"), "--wind", "uniform",
             "--episodes", "4", "--num-envs", "4", "--workers", "2", "--plots", "2", "--seed", "5",
             "--out", str(out)]
-    summary = evaluate(parse_args(args))
+    summary = evaluate(parse_config(args))
     assert summary["episodes"] == 4
     rates = sum(summary[f"{o}_rate"] for o in ("success", "collision", "timeout", "out_of_bounds"))
     assert abs(rates - 1.0) < 1e-9
@@ -32,4 +32,4 @@ def test_evaluate_with_two_workers(tmp_path: Path, pilot: str) -> None:
 
 def test_workers_need_a_local_wind() -> None:
     with pytest.raises(InputError, match="--workers 2"):
-        validate_inputs(parse_args(["--workers", "2", "--wind", "surrogate", "--pilot", "expert"]))
+        validate_inputs(parse_config(["--workers", "2", "--wind", "surrogate", "--pilot", "expert"]))

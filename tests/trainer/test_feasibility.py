@@ -8,21 +8,22 @@ from pathlib import Path
 import pytest
 from tqdm import tqdm
 
-from trainer.eval_summary import summarize
-from trainer.feasibility import feasibility_summary, planner_outcomes
+from trainer.eval_summary import feasibility_summary, summarize
+from trainer.feasibility import planner_outcomes
 
 
 def _flown(mode: str) -> list[dict]:
-    from trainer.curriculum import PhaseTask
+    from flight.loop import fly_episodes
+    from sim_server.tasks import eval_task
     from trainer.envs import make_env, make_sim_config
-    from trainer.evaluate import ExpertPilot, run_mode
+    from trainer.pilots import ExpertPilot
 
-    cfg = make_sim_config(4, 5, PhaseTask(mode, False, False, (1.3, 20.0)),
+    cfg = make_sim_config(4, 5, eval_task(mode),
                           wind_source="uniform" if mode != "none" else "none", layout_seed0=777000, n_layouts=10**6)
     env = make_env(cfg)
     try:
         with tqdm(total=4, disable=True) as bar:
-            recs, _ = run_mode(ExpertPilot(env), env, 4, 0, 5000, bar, scenarios=True)
+            recs, _ = fly_episodes(ExpertPilot(env), env, 4, bar, max_steps=5000, keep_scenarios=True)
     finally:
         env.close()
     return recs

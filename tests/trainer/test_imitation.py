@@ -78,10 +78,10 @@ def test_expert_flies_still_air_episodes(workers: int) -> None:
     """The planner reads the privileged view, the same in-process and across 2 worker processes."""
     import dataclasses
 
-    from trainer.curriculum import PhaseTask
+    from sim_server.tasks import eval_task
     from trainer.envs import make_env, make_sim_config
 
-    cfg = make_sim_config(4, 3, PhaseTask("none", False, False, (1.3, 20.0)), "none",
+    cfg = make_sim_config(4, 3, eval_task("none"), "none",
                           layout_seed0=10 ** 9, n_layouts=4)
     env = make_env(dataclasses.replace(cfg, workers=workers))
     assert (env.core is None) == (workers > 1)

@@ -6,14 +6,14 @@ import numpy as np
 import pytest
 import torch
 
-from trainer.curriculum import PhaseTask
+from sim_server.tasks import eval_task
 from trainer.envs import make_env, make_sim_config
 from trainer.expert import ExpertConfig, PlanningExpert
 
 
 @pytest.fixture
 def env():  # type: ignore[no-untyped-def]
-    cfg = make_sim_config(2, 3, PhaseTask("none", False, False, (1.3, 20.0)), "none",
+    cfg = make_sim_config(2, 3, eval_task("none"), "none",
                           layout_seed0=10 ** 9, n_layouts=2)
     e = make_env(cfg)
     yield e

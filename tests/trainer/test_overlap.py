@@ -108,7 +108,7 @@ def test_overlapped_run_resumes(tmp_path: Path) -> None:
     assert [m["iteration"] for m in lines] == [0, 1, 2, 3]
 
 
-def test_cli_flags_reach_the_config(tmp_path: Path) -> None:
+def test_cli_flags_reach_the_config(tmp_path: Path, capsys) -> None:
     """--perception, --ppo-epochs and --overlap-update land in the saved TrainConfig (and --layout keeps the
     perception override); a resumed checkpoint without them keeps its own settings."""
     from trainer.train import parse_args, resolve_config
@@ -121,13 +121,14 @@ def test_cli_flags_reach_the_config(tmp_path: Path) -> None:
     assert cfg.ppo.num_learning_epochs == 2 and cfg.overlap_update
     plain, _, _ = resolve_config(parse_args(["--run-dir", str(tmp_path / "b")]))
     assert plain.ppo.num_learning_epochs == 4 and not plain.overlap_update and "perception" not in plain.sim_overrides
-    with pytest.raises(SystemExit, match="ppo-epochs"):
+    with pytest.raises(SystemExit) as e:
         resolve_config(parse_args(["--run-dir", str(tmp_path / "c"), "--ppo-epochs", "0"]))
+    assert e.value.code == 2 and "--ppo-epochs: expected an integer >= 1" in capsys.readouterr().err
 
 
 def test_evaluate_uses_the_checkpoint_perception(tmp_path: Path) -> None:
     """trainer.evaluate flies a camera-trained checkpoint with the camera unless --perception says otherwise."""
-    from trainer.evaluate import trained_perception
+    from trainer.pilots import trained_perception
     from trainer.train import main as train_main
 
     run = tmp_path / "cam"

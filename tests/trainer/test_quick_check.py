@@ -8,7 +8,7 @@ import shutil
 from pathlib import Path
 
 from trainer.config import quick_config
-from trainer.evaluate import pick_plots
+from trainer.eval_summary import pick_plots
 from trainer.runner import snapshot_name
 from trainer.train import INITIAL, learning_check
 from trainer.train import main as train_main

@@ -91,11 +91,11 @@ def test_config_is_saved_and_old_configs_load_without_it() -> None:
 def _fly_straight(shield: ShieldConfig | None, blind: bool = False) -> list[str]:
     """Outcomes of 6 still-air episodes flown straight at the target (with or without the filter); ``blind``:
     the drone perceives no building (perception range 1 m)."""
-    from trainer.curriculum import PhaseTask
+    from sim_server.tasks import eval_task
     from trainer.envs import make_env, make_sim_config
 
     extra: dict = {"perception": {"max_range_m": 1.0}} if blind else {}
-    env = make_env(make_sim_config(6, 5, PhaseTask("none", False, False, (1.3, 20.0)), "none",
+    env = make_env(make_sim_config(6, 5, eval_task("none"), "none",
                                    layout_seed0=10 ** 9 + 500, n_layouts=6, **extra), shield=shield)
     outcome: list[str | None] = [None] * 6
     obs = env.get_observations()["policy"]
@@ -132,11 +132,11 @@ def test_a_blind_drone_is_kept_off_the_walls_by_the_map() -> None:
 
 def test_map_footprints_are_the_nearest_of_the_layout() -> None:
     """MapFootprints on a real env: the k nearest footprints to the observed position, by hand from the scene."""
-    from trainer.curriculum import PhaseTask
+    from sim_server.tasks import eval_task
     from trainer.envs import make_env, make_sim_config
     from trainer.shield import MapFootprints
 
-    env = make_env(make_sim_config(2, 3, PhaseTask("none", False, False, (1.3, 20.0)), "none"))
+    env = make_env(make_sim_config(2, 3, eval_task("none"), "none"))
     try:
         mf = MapFootprints(env, 3)
         obs = env.get_observations()
@@ -158,13 +158,13 @@ def test_map_footprints_are_the_nearest_of_the_layout() -> None:
 def test_stuck_recovery_flies_a_hovering_pilot_home() -> None:
     """A pilot that only hovers (zero commands) never arrives; with the stuck recovery's terminal approach
     reaching the whole district (trainer/escape.py) the filtered straight flight takes over after the 10 s window."""
-    from trainer.curriculum import PhaseTask
+    from sim_server.tasks import eval_task
     from trainer.envs import make_env, make_sim_config
 
     outcomes = {}
     for escape in (False, True):
         cfg = ShieldConfig(enabled=True, escape=escape, escape_detour_s=0.0, escape_terminal_m=2000.0)
-        env = make_env(make_sim_config(4, 5, PhaseTask("none", False, False, (1.3, 20.0)), "none",
+        env = make_env(make_sim_config(4, 5, eval_task("none"), "none",
                                        layout_seed0=10 ** 9 + 500, n_layouts=4), shield=cfg)
         first: list[str | None] = [None] * 4
         try:

@@ -30,7 +30,7 @@ from pathlib import Path
 
 import numpy as np
 
-from protocol.layout import Layout, WindCondition, cell_centres_m
+from protocol.layout import DEFAULT_GRID_N, Layout, WindCondition, cell_centres_m
 from protocol.schemas import WindField
 from wind_server.geometry import solid_mask
 
@@ -61,7 +61,7 @@ def load_params(path: Path = PARAMS_PATH) -> AnalyticParams:
 DEFAULT_PARAMS = load_params()
 
 
-def speed_factor(layout: Layout, wind: WindCondition, n: int = 128,
+def speed_factor(layout: Layout, wind: WindCondition, n: int = DEFAULT_GRID_N,
                  params: AnalyticParams = DEFAULT_PARAMS) -> np.ndarray:
     """(n, n) float32 |U| / U_in before masking solid cells."""
     P = params
@@ -93,7 +93,7 @@ def speed_factor(layout: Layout, wind: WindCondition, n: int = 128,
     return np.clip(fac, 0.0, 2.0).astype(np.float32)
 
 
-def analytic_field(layout: Layout, wind: WindCondition, n: int = 128,
+def analytic_field(layout: Layout, wind: WindCondition, n: int = DEFAULT_GRID_N,
                    params: AnalyticParams = DEFAULT_PARAMS) -> WindField:
     """The analytic wind field (m/s, [iy, ix], 0 in solid cells); model "analytic"."""
     t0 = time.perf_counter()

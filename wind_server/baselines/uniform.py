@@ -4,12 +4,12 @@ from __future__ import annotations
 
 import numpy as np
 
-from protocol.layout import Layout, WindCondition
+from protocol.layout import DEFAULT_GRID_N, Layout, WindCondition
 from protocol.schemas import WindField
 from wind_server.geometry import solid_mask
 
 
-def uniform_field(layout: Layout, wind: WindCondition, n: int = 128) -> WindField:
+def uniform_field(layout: Layout, wind: WindCondition, n: int = DEFAULT_GRID_N) -> WindField:
     """The inlet velocity in every air cell (m/s, [iy, ix]); model "uniform"."""
     f = WindField.uniform(wind, n, layout.district_size_m)
     air = solid_mask(layout, n) == 0

@@ -20,7 +20,7 @@ from typing import Sequence
 import numpy as np
 import torch
 
-from protocol.layout import Layout, WindCondition
+from protocol.layout import DEFAULT_GRID_N, Layout, WindCondition
 from protocol.schemas import WindField
 from wind_server.data.augment import (
     canonical_symmetry,
@@ -34,7 +34,7 @@ from wind_server.geometry import check_channels, input_channels, solid_mask
 from wind_server.surrogate.model import ModelConfig, SurrogateNet
 
 DEFAULT_CHECKPOINT = Path(__file__).resolve().parents[2] / "checkpoints" / "wind_surrogate.pt"
-GRID_N = 128
+GRID_N = DEFAULT_GRID_N
 PRECISIONS = ("auto", "fp32", "bf16")
 
 
