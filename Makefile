@@ -42,14 +42,34 @@ lint: setup  ## ruff (pyflakes, bugbear, import order) and mypy over the package
 test-all: setup  ## every test, slow ones included
 	$(PY) -m pytest -q
 
+# `make bench` runs every module of benchmarks/ except the helpers named in BENCH_HELPERS (imported by the
+# benchmarks, no command of their own); tests/house/test_bench_list.py holds the two lists to the folder. One-off
+# studies (diagnoses, lever studies) live in experiments/ (experiments/README.md) and are not run here.
 BENCHES := transfer sim_speed wind_speed wind_accuracy wind_divergence lstm_kernels train_speed fuzz_server table1 \
-           validation chaos
+           validation chaos pilots_cfd fig12 wind_learning_curve
+BENCH_HELPERS := results flight pilot_specs fig12_plot validation_plot
+# The pilots `make eval-cfd` flies in OpenFOAM wind (README: "OpenFOAM success (planner's wins)").
+EVAL_CFD_ARGS := --pilot shipped=checkpoints/policy.pt --pilot escape=checkpoints/policy.pt \
+  --pilot hybrid=checkpoints/policy.pt --escape escape --hybrid hybrid --hybrid-planner surrogate:plan \
+  --map-planner surrogate:plan --map-planner surrogate:plan:filter --map-planner still --map-planner still:plan \
+  --manhattan-episodes 5 --out results/pilots_cfd_map.json
+# Arguments where `make bench` does not run a benchmark's default:
+#   pilots_cfd: EVAL_CFD_ARGS (~20-25 min; its default flies the shipped policy alone)
+#   fig12: --shipped flies the committed pilots of checkpoints/fig12 in OpenFOAM wind (~8 min) instead of training
+#     both runs first (hours: python -m benchmarks.fig12); --quick needs --shipped too on a clone without runs/fig12
+#   wind_learning_curve: the URANS recipe, 24 / 48 / 96 layouts (~80 min the first time; trained runs in
+#     runs/wind_learning_curve/ are reused); the README's v0.6-class row is `--recipe lowfi` (longer, run by hand)
+BENCH_ARGS_pilots_cfd := $(EVAL_CFD_ARGS)
+BENCH_ARGS_fig12 := --shipped
+QUICK_ARGS_fig12 := --shipped
 
-bench: setup  ## every benchmark in full (tens of minutes); results/NAME.json
-	for b in $(BENCHES); do $(PY) -m benchmarks.$$b || exit 1; done
+bench: setup  ## every benchmark in full (hours on a fresh clone: CFD flights, surrogate training); results/NAME.json
+	@set -e; $(foreach b,$(BENCHES),echo "== benchmarks.$(b) $(BENCH_ARGS_$(b))"; \
+	  $(PY) -m benchmarks.$(b) $(BENCH_ARGS_$(b));)
 
-bench-quick: setup  ## every benchmark in its --quick form (< 1 min each); results/quick/NAME.json
-	for b in $(BENCHES); do $(PY) -m benchmarks.$$b --quick --out results/quick/$$b.json || exit 1; done
+bench-quick: setup  ## every benchmark in its --quick form (about a minute each); results/quick/NAME.json
+	@set -e; $(foreach b,$(BENCHES),echo "== benchmarks.$(b) --quick $(QUICK_ARGS_$(b))"; \
+	  $(PY) -m benchmarks.$(b) --quick $(QUICK_ARGS_$(b)) --out results/quick/$(b).json;)
 
 eval: setup  ## evaluate the shipped policy alone (results/eval) and with the stuck recovery (results/eval_escape)
 	$(PY) -m trainer.evaluate --checkpoint checkpoints/policy.pt $(EVAL_ARGS)
@@ -57,10 +77,7 @@ eval: setup  ## evaluate the shipped policy alone (results/eval) and with the st
 	$(PY) -m trainer.plots --logdir checkpoints/policy_train_log.jsonl --out results/eval/learning_curve.png
 
 eval-cfd: setup  ## the pilots in OpenFOAM wind on the 40 test layouts (~20-25 min): policy, + recovery, hybrid, map planners
-	$(PY) -m benchmarks.pilots_cfd --pilot shipped=checkpoints/policy.pt --pilot escape=checkpoints/policy.pt \
-	  --pilot hybrid=checkpoints/policy.pt --escape escape --hybrid hybrid --hybrid-planner surrogate:plan \
-	  --map-planner surrogate:plan --map-planner surrogate:plan:filter --map-planner still --map-planner still:plan \
-	  --manhattan-episodes 5 --out results/pilots_cfd_map.json
+	$(PY) -m benchmarks.pilots_cfd $(EVAL_CFD_ARGS)
 
 clean-run:  ## remove pid files and logs of local services
 	rm -rf .run

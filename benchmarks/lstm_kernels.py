@@ -2,7 +2,7 @@
 
     python -m benchmarks.lstm_kernels [--quick] [--threads 1] [--out results/lstm_kernels.json]
 
-Issue 14 names "a fused or scripted LSTM" as a throughput lever. The paper network's LSTM (256 inputs from the
+A fused or scripted LSTM is a named throughput lever. The paper network's LSTM (256 inputs from the
 trunk, 128 hidden units, one layer; ``trainer.model``) runs in two shapes during training:
 
 * the rollout: one step for every env, no gradient, (T, B) = (1, 64) and (1, 256);

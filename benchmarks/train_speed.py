@@ -8,8 +8,8 @@ of ``num_steps_per_env`` steps, returns, ``PPO.update``, logging), the paper net
 measured side by side in the same run, interleaved round by round (this host's speed drifts by +-20 % over
 minutes, so a ratio is only fair within a round):
 
-* ``reference``: the settings before issue 14 (4 epochs x 4 mini-batches, sequential): the 2.0 k / 2.8 k of
-  session 8 that the 3x target is measured against;
+* ``reference``: the shipped recipe (4 epochs x 4 mini-batches, sequential): the 2.0 k / 2.8 k measured in
+  v0.4 that the 3x target is measured against;
 * ``overlap``: the same with the update on a second thread during the next rollout (trainer/overlap.py);
 * ``epochs_2``: 2 epochs, sequential;  ``overlap_epochs_2``: both;
 * ``builtin``: rsl-rl's builtin ``RNNModel`` (LSTM + MLP, same sizes) at the reference settings.

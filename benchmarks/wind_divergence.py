@@ -1,4 +1,4 @@
-"""How divergence-free are the OpenFOAM truth and the surrogate's fields on the 128 grid? (issue 15 step 4)
+"""How divergence-free are the OpenFOAM truth and the surrogate's fields on the 128 grid?
 
 ``python -m benchmarks.wind_divergence [--checkpoint C ...] [--split test] [--quick] [--out results/wind_divergence.json]``
 

@@ -1,7 +1,7 @@
 """How the surrogate's error falls with the number of CFD training layouts (a learning curve).
 
     python -m benchmarks.wind_learning_curve [--sizes 24 48 96] [--epochs 30] [--quick]
-    python -m benchmarks.wind_learning_curve --recipe lowfi     # the v0.5/v0.6 class (issue 15 step 5)
+    python -m benchmarks.wind_learning_curve --recipe lowfi     # the v0.5/v0.6 class
 
 Trains the shipped recipe (``wind_server.surrogate.train`` defaults: GroupNorm U-Net, base 12, relative-L2
 loss, 8 symmetries, one-cycle AdamW) from scratch on nested random subsets of the training layouts (the split of

@@ -1,8 +1,8 @@
 #!/usr/bin/env bash
-# Wind surrogate v0.5 (issue 15, step 3): v0.4 + a second output head trained on cheap low-fidelity OpenFOAM
+# Wind surrogate v0.5 (cheap labels): v0.4 + a second output head trained on cheap low-fidelity OpenFOAM
 # labels (steady simpleFoam, ~25 s a case against ~190 s for the URANS truth) of new random districts and of
 # Manhattan-like street grids, beside the URANS cases on the first head (wind_server/surrogate/README.md,
-# "Low-fidelity labels"). Every step whose output exists is skipped, so the script resumes.
+# "Cheap labels: fidelity heads"). Every step whose output exists is skipped, so the script resumes.
 #
 #   bash scripts/surrogate_lowfi.sh                        # uses the committed data/wind_steady_f16.npz
 #   RANDOM_SEEDS=5000000:5000400 STREET_SEEDS=6000000:6000150 GENERATE=1 bash scripts/surrogate_lowfi.sh

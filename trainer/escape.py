@@ -1,7 +1,7 @@
 """Stuck recovery: a rule on top of the learned pilot that breaks its "local entrapment" (the paper's Fig. 9d).
 
 Why: the shipped policy's remaining failures are time-outs, and most of them are not slow flights but the drone
-stuck for good (docs/TRAINING.md, session 5: with a 600 s limit only 9 of 144 successes took longer than 180 s):
+stuck for good (docs/TRAINING.md, "Slow or stuck?": with a 600 s limit only 9 of 144 successes took longer than 180 s):
 hovering in the lee of a building in front of a jet, pressed against a wall, or 20-30 m short of the target.
 This rule sees only what the policy sees (the 87-value observation) and acts only when the drone has stopped
 closing on its target:

@@ -1,4 +1,4 @@
-"""The PPO update of one iteration on a second thread while the next rollout is collected (issue 14, item 2).
+"""The PPO update of one iteration on a second thread while the next rollout is collected (a throughput lever).
 
 On this 2-core CPU the sequential loop keeps one core busy: the rollout (PyBullet, perception, the safety filter,
 policy inference) and the update (LSTM back-propagation, compute-bound) take turns. ``OverlappedUpdate`` runs

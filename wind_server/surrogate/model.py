@@ -164,7 +164,7 @@ class UNet(nn.Module):
 class Refiner(nn.Module):
     """Second stage: a small U-Net that reads the (normalised) inputs and the first stage's normalised output
     and adds a correction to it, ``o + UNet([x, o])``: a published remedy for a U-Net too smooth at jets and
-    wakes (issue 15 step 4). Its output convolution starts at zero, so a trained first stage gains a refiner
+    wakes. Its output convolution starts at zero, so a trained first stage gains a refiner
     without changing its output; ``wind_server.surrogate.train --train-only refiner`` trains it alone."""
 
     def __init__(self, cfg: ModelConfig, in_channels: int) -> None:

@@ -1,11 +1,11 @@
-"""benchmarks.wind_lowfi's metric, hand-computed, and its refusal of an unknown split."""
+"""experiments.wind_lowfi's metric, hand-computed, and its refusal of an unknown split."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from benchmarks.wind_lowfi import LowFiConfig, rel_l2_velocity, run
+from experiments.wind_lowfi import LowFiConfig, rel_l2_velocity, run
 
 
 def test_rel_l2_velocity_over_air_only() -> None:

@@ -1,4 +1,4 @@
-"""benchmarks.train_levers_learning: a variant trains for its wall-clock budget in the real loop, the summary's
+"""experiments.train_levers_learning: a variant trains for its wall-clock budget in the real loop, the summary's
 figures are read off the curves by hand, and --combine merges result files (one PNG panel per seed)."""
 
 from __future__ import annotations
@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 
-from benchmarks.train_levers_learning import LearningBenchConfig, combine, run_variant, summarize
+from experiments.train_levers_learning import LearningBenchConfig, combine, run_variant, summarize
 
 
 def test_variant_trains_for_its_budget() -> None:

@@ -1,7 +1,7 @@
 """Where is the surrogate's error? Relative L2 by split (its own training layouts, validation, test), by region,
-and against the inlet angle modulo 90 deg (issue 15, step 1).
+and against the inlet angle modulo 90 deg.
 
-``python -m benchmarks.wind_diagnose [--quick] [--checkpoint checkpoints/wind_surrogate.pt] [--out ...]``
+``python -m experiments.wind_diagnose [--quick] [--checkpoint checkpoints/wind_surrogate.pt] [--out ...]``
 
 Every CFD case once, as stored (no symmetries), predicted for a unit inlet (the truth is U / U_in). Regions (air
 cells; the truth decides): ``edge`` within 3 cells of the district boundary, ``wall`` within 2 cells of a building,
@@ -107,7 +107,7 @@ def diagnose(cfg: DiagnoseConfig) -> dict[str, Any]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m benchmarks.wind_diagnose", description=__doc__.split("\n")[0])
+    ap = argparse.ArgumentParser(prog="python -m experiments.wind_diagnose", description=__doc__.split("\n")[0])
     ap.add_argument("--quick", action="store_true", help="every 25th case")
     ap.add_argument("--checkpoint", default=DiagnoseConfig.checkpoint)
     ap.add_argument("--out", default=str(ROOT / "results" / "wind_diagnose.json"))

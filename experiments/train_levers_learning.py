@@ -1,6 +1,6 @@
 """What the throughput levers do to learning: pure PPO from scratch, each variant for the same CPU wall-clock.
 
-    python -m benchmarks.train_levers_learning [--minutes 6] [--variants reference overlap_epochs_2]
+    python -m experiments.train_levers_learning [--minutes 6] [--variants reference overlap_epochs_2]
 
 ``benchmarks.train_speed`` says how many samples a second each variant of the PPO loop takes; this says what
 they buy. Each variant (same names as there: epochs, overlapped update) trains the paper network with pure PPO

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from benchmarks.wind_frame_resample import rotation_matrix, round_trip
+from experiments.wind_frame_resample import rotation_matrix, round_trip
 
 
 @pytest.mark.parametrize("angle", [0.0, 90.0, 180.0, 270.0])

@@ -1,8 +1,8 @@
 """How good is a cheap OpenFOAM label? The steady low-fidelity solve (``--fidelity steady``: simpleFoam alone,
 first-order upwind, at most 500 iterations) against the URANS time-mean, on the same layouts and winds, beside
-the surrogate (issue 15, step 3).
+the surrogate.
 
-``python -m benchmarks.wind_lowfi [--split test] [--workers 2] [--limit N] [--out results/wind_lowfi.json]``
+``python -m experiments.wind_lowfi [--split test] [--workers 2] [--limit N] [--out results/wind_lowfi.json]``
 
 For every case of the split (one per layout, as stored) the steady solve is run once and kept in
 ``runs/cfd/steady-<split>/`` (resumable: a kept case is not run again). Per case: relative L2 of velocity over air
@@ -49,7 +49,7 @@ def _solve(layout_json: dict, angle_deg: float, name: str, out_dir: str, max_ite
     layout, _ = Layout.from_json_dict(layout_json)
     cfg = CfdConfig(fidelity="steady", steady_max_iters=max_iters)
     return generate_layout_case(layout, angle_deg, name, out_dir, cfg, DEFAULT_WORK_ROOT, tag="lowfi",
-                                source="benchmarks.wind_lowfi")
+                                source="experiments.wind_lowfi")
 
 
 def run(cfg: LowFiConfig) -> dict[str, Any]:
@@ -104,7 +104,7 @@ def run(cfg: LowFiConfig) -> dict[str, Any]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m benchmarks.wind_lowfi", description=__doc__.split("\n")[0])
+    ap = argparse.ArgumentParser(prog="python -m experiments.wind_lowfi", description=__doc__.split("\n")[0])
     ap.add_argument("--split", default=LowFiConfig.split, choices=["train", "val", "test"])
     ap.add_argument("--workers", type=int, default=LowFiConfig.workers)
     ap.add_argument("--limit", type=int, default=0, help="only the first N cases of the split")

@@ -1,6 +1,6 @@
-"""What does a wind-frame network pay for resampling? (issue 15, step 2, measured on the truth itself)
+"""What does a wind-frame network pay for resampling? (measured on the truth itself)
 
-``python -m benchmarks.wind_frame_resample [--split test] [--out results/wind_frame_resample.json]``
+``python -m experiments.wind_frame_resample [--split test] [--out results/wind_frame_resample.json]``
 
 A network that works in the frame where the wind blows along +x needs the OpenFOAM truth in that frame for
 training and must resample its prediction back onto the district's 128 x 128 grid, where it is judged and
@@ -87,7 +87,7 @@ def run(split: str) -> dict[str, Any]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m benchmarks.wind_frame_resample", description=__doc__.split("\n")[0])
+    ap = argparse.ArgumentParser(prog="python -m experiments.wind_frame_resample", description=__doc__.split("\n")[0])
     ap.add_argument("--split", default="test", choices=["train", "val", "test"])
     ap.add_argument("--out", default=str(ROOT / "results" / "wind_frame_resample.json"))
     a = ap.parse_args(argv)

@@ -1,9 +1,9 @@
-"""Helpers of benchmarks.cfd_sensitivity (the CFD runs themselves are exercised by the OpenFOAM tests)."""
+"""Helpers of experiments.cfd_sensitivity (the CFD runs themselves are exercised by the OpenFOAM tests)."""
 
 import numpy as np
 import pytest
 
-from benchmarks.cfd_sensitivity import rel_l2_common, shifted_layout
+from experiments.cfd_sensitivity import rel_l2_common, shifted_layout
 from protocol.layout import Layout
 from wind_server.cfd.boundary import classify_sides
 

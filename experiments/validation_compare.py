@@ -1,7 +1,7 @@
 """Two surrogates (or two pilots) compared PAIRED BY CASE on the validation benchmark's own episodes.
 
-    python -m benchmarks.validation_compare --baseline results/validation.json --candidate runs/x/validation.json
-    python -m benchmarks.validation_compare --baseline a11.json,a12.json --candidate b11.json,b12.json   # seeds pooled
+    python -m experiments.validation_compare --baseline results/validation.json --candidate runs/x/validation.json
+    python -m experiments.validation_compare --baseline a11.json,a12.json --candidate b11.json,b12.json   # seeds pooled
 
 Each JSON is one ``python -m benchmarks.validation`` run. Files at the same position in the two lists must be the
 same flights but for what is compared: same seed, episodes, speeds and test cases (checked), hence the same
@@ -91,7 +91,7 @@ def compare(pairs: list[tuple[dict[str, Any], dict[str, Any]]], n_boot: int = 40
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m benchmarks.validation_compare", description=__doc__.split("\n")[0])
+    ap = argparse.ArgumentParser(prog="python -m experiments.validation_compare", description=__doc__.split("\n")[0])
     ap.add_argument("--baseline", required=True, help="comma list of validation JSONs")
     ap.add_argument("--candidate", required=True, help="comma list, same length and order (same seeds)")
     ap.add_argument("--n-boot", type=int, default=4000)
@@ -108,7 +108,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"error: {e}", file=sys.stderr)
         return 2
     out["baseline_files"], out["candidate_files"] = [str(p) for p in bl], [str(p) for p in cl]
-    out["command"] = "python -m benchmarks.validation_compare " + " ".join(argv if argv is not None else sys.argv[1:])
+    out["command"] = "python -m experiments.validation_compare " + " ".join(argv if argv is not None else sys.argv[1:])
     print(f"{'figure':<26}{'baseline':>10}{'candidate':>11}{'cand - base [95% CI over layouts]':>38}")
     for fig, v in out["figures"].items():
         print(f"{fig:<26}{v['baseline']:>10.4f}{v['candidate']:>11.4f}{v['candidate_minus_baseline']:>+14.4f} "

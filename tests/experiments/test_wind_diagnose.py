@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from benchmarks.wind_diagnose import REGIONS, DiagnoseConfig, regions
+from experiments.wind_diagnose import REGIONS, DiagnoseConfig, regions
 
 
 def test_regions_are_disjoint_cover_the_air_and_follow_their_priority() -> None:

@@ -1,6 +1,6 @@
 """How much does the OpenFOAM truth itself change under perturbations a model cannot be asked to resolve?
 
-    python -m benchmarks.cfd_sensitivity [--layouts 4] [--angle-deg 1.0[,0.25,...]] [--shift-cells 1] [--quick]
+    python -m experiments.cfd_sensitivity [--layouts 4] [--angle-deg 1.0[,0.25,...]] [--shift-cells 1] [--quick]
 
 For test-split layouts of the generated data set (``data/cfd/openfoam-urans-128``), the generator is rerun
 with the exact stored recipe and
@@ -74,7 +74,7 @@ def shifted_layout(layout, rng: np.random.Generator, dx_m: float, cells: int):
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m benchmarks.cfd_sensitivity", description=__doc__.split("\n")[0])
+    ap = argparse.ArgumentParser(prog="python -m experiments.cfd_sensitivity", description=__doc__.split("\n")[0])
     ap.add_argument("--layouts", type=int, default=SensitivityConfig.layouts)
     ap.add_argument("--angle-deg", default="1.0", help="comma-separated direction changes in degrees")
     ap.add_argument("--shift-cells", type=int, default=SensitivityConfig.shift_cells)

@@ -8,7 +8,7 @@ from typing import Any
 
 import pytest
 
-from benchmarks.validation_compare import compare, main
+from experiments.validation_compare import compare, main
 
 
 def _run(gaps: dict[str, list[float]], episodes: int = 2, seed: int = 11) -> dict[str, Any]:
