@@ -88,12 +88,12 @@ class ServerProcess:
                  extra_args: tuple[str, ...] = (), cpus: set[int] | None = None) -> None:
         self.port = _free_port()
         self.endpoint = f"tcp/127.0.0.1:{self.port}"
-        self.cmd = [sys.executable, "-m", "wind_server", "serve", "--model", model, "--replica-id",
-                    f"bench-{self.port}", "--zenoh-mode", "peer", "--zenoh-listen", self.endpoint,
-                    "--zenoh-connect", "", "--shm" if shm else "--no-shm"]
-        if emulate_ms is not None:
-            self.cmd += ["--emulate-ms", f"{emulate_ms:.3f}", "--emulate-mode", emulation]
-        self.cmd += list(extra_args)
+        from trainer.wind_process import WindServerProcess, WindServerSpec
+
+        emulate = ("--emulate-ms", f"{emulate_ms:.3f}", "--emulate-mode", emulation) if emulate_ms is not None else ()
+        spec = WindServerSpec(model=model, listen=self.endpoint, replica_id=f"bench-{self.port}",
+                              extra_args=("--shm" if shm else "--no-shm", *emulate, *extra_args))
+        self.cmd = WindServerProcess(spec).command()     # the one home of the server's start command
         self.shm = shm
         pin = (lambda: os.sched_setaffinity(0, cpus)) if cpus else None
         self.proc = subprocess.Popen(self.cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
