@@ -63,12 +63,43 @@ def parse_map_planner(spec: str) -> tuple[str, str, bool]:
     return src, local, filt
 
 
+def parse_forecast_error(text: str) -> tuple[float, float]:
+    """``"10,15"`` (``--forecast-error DEG,PCT``) -> (10.0, 15.0): the weather report's inlet is off by DEG degrees
+    of direction and PCT percent of speed; raises ValueError naming the flag."""
+    parts = text.split(",")
+    try:
+        deg, pct = (float(p) for p in parts) if len(parts) == 2 else (None, None)
+    except ValueError:
+        deg = pct = None
+    if deg is None or pct is None or not (0.0 <= deg <= 180.0 and 0.0 <= pct < 100.0):
+        raise ValueError(f"--forecast-error {text!r}: expected DEG,PCT with 0 <= DEG <= 180 and 0 <= PCT < 100, "
+                         "e.g. 10,15")
+    return deg, pct
+
+
+def forecast_winds(cases: list[FlightCase], error: tuple[float, float], seed: int) -> list[Any]:
+    """The inlet wind of each case's weather report (``protocol.layout.WindCondition``): the flown inlet with its
+    direction off by +-``error[0]`` deg and its speed by +-``error[1]`` %, the signs drawn per case from ``seed``
+    (the same report for every pilot that reads it); the exact inlet for (0, 0)."""
+    from protocol.layout import WindCondition
+
+    deg, pct = error
+    if deg == 0.0 and pct == 0.0:
+        return [WindCondition(fc.angle_deg, fc.speed_ms) for fc in cases]
+    rng = np.random.default_rng(seed)
+    signs = rng.choice([-1.0, 1.0], size=(len(cases), 2))
+    return [WindCondition((fc.angle_deg + s[0] * deg) % 360.0, fc.speed_ms * (1.0 + s[1] * pct / 100.0))
+            for fc, s in zip(cases, signs)]
+
+
 def plan_fields(src: str, cases: list[FlightCase], items: list[tuple[FlightCase, Any]],
-                surrogate_checkpoint: str) -> list[Any]:
+                surrogate_checkpoint: str, forecast_error: tuple[float, float] = (0.0, 0.0),
+                seed: int = 0) -> list[Any]:
     """The map-informed planner's planning field per case (m/s): the wind server's surrogate, the analytic model
     (wind_server/baselines/analytic.py), the inlet wind everywhere ("uniform": all a drone measures at take-off)
-    or still air; "truth" is the flown OpenFOAM field itself (with local wind "plan": privileged, a reference)."""
-    from protocol.layout import WindCondition
+    or still air; "truth" is the flown OpenFOAM field itself (with local wind "plan": privileged, a reference).
+    The forecasts (surrogate, analytic, uniform) read the weather report's inlet (:func:`forecast_winds`, with
+    ``forecast_error``); still air and the truth know no inlet."""
     from protocol.schemas import WindField
 
     if src == "truth":
@@ -76,7 +107,7 @@ def plan_fields(src: str, cases: list[FlightCase], items: list[tuple[FlightCase,
     if src == "still":
         return [WindField(np.zeros_like(c.ux), np.zeros_like(c.uy), c.layout.district_size_m / c.ux.shape[0])
                 for _, c in items]
-    winds = [WindCondition(fc.angle_deg, fc.speed_ms) for fc in cases]
+    winds = forecast_winds(cases, forecast_error, seed)
     if src == "analytic":
         from wind_server.baselines.analytic import analytic_field
         return [analytic_field(fc.layout, w) for fc, w in zip(cases, winds)]

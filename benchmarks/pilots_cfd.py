@@ -37,7 +37,14 @@ from typing import Any
 import numpy as np
 
 from benchmarks.flight import FlightCase, cfd_field, escape_settings, fly_cases, json_safe, paired_gap, rates
-from benchmarks.pilot_specs import escape_spec, parse_escape, parse_map_filter, parse_map_planner, plan_fields
+from benchmarks.pilot_specs import (
+    escape_spec,
+    parse_escape,
+    parse_forecast_error,
+    parse_map_filter,
+    parse_map_planner,
+    plan_fields,
+)
 from benchmarks.validation import ROOT, ValidationConfig, manhattan_cases, test_cases
 
 
@@ -61,6 +68,8 @@ class PilotsConfig:
     hybrid_planner: str = "surrogate"     # the hybrid's map-informed planner, FIELD[:LOCAL] as map_planners
     map_filter_pilots: tuple[tuple[str, int], ...] = ()   # (name, K): that pilot's filter also respects the K
                                           # nearest footprints of the district's map (ShieldConfig.map_keep)
+    forecast_error: tuple[float, float] = (0.0, 0.0)   # (deg, %): the weather report's inlet error that every
+                                      # forecast-reading pilot (map planners, hybrids) plans with
     n_boot: int = 2000
     quick: bool = False
 
@@ -126,8 +135,10 @@ def run(cfg: PilotsConfig, out_path: Path) -> dict[str, Any]:
     def plans(src: str, manhattan: bool) -> list[Any]:
         """The planning fields of the test (or Manhattan) cases, computed once per source."""
         if (src, manhattan) not in cache:
-            cache[(src, manhattan)] = (plan_fields(src, man_cases, man, cfg.surrogate_checkpoint) if manhattan
-                                       else plan_fields(src, cases, items, cfg.surrogate_checkpoint))
+            cache[(src, manhattan)] = (
+                plan_fields(src, man_cases, man, cfg.surrogate_checkpoint, cfg.forecast_error, cfg.seed + 1)
+                if manhattan else plan_fields(src, cases, items, cfg.surrogate_checkpoint, cfg.forecast_error,
+                                              cfg.seed))
         return cache[(src, manhattan)]
 
     maps, maps_man = {}, {}
@@ -194,7 +205,8 @@ def run(cfg: PilotsConfig, out_path: Path) -> dict[str, Any]:
                 + "".join(f" --map-planner {m}" for m in cfg.map_planners)
                 + "".join(f" --hybrid {n}" for n in cfg.hybrid_pilots)
                 + (f" --hybrid-planner {cfg.hybrid_planner}" if cfg.hybrid_pilots else "")
-                + f" --split {cfg.split} --seed {cfg.seed}"})
+                + f" --split {cfg.split} --seed {cfg.seed}"
+                + (" --forecast-error {:g},{:g}".format(*cfg.forecast_error) if any(cfg.forecast_error) else "")})
     out_path.parent.mkdir(parents=True, exist_ok=True)
     tmp = out_path.with_suffix(".json.tmp")
     tmp.write_text(json.dumps(json_safe(out), indent=1))
@@ -281,6 +293,9 @@ def main(argv: list[str] | None = None) -> int:
                     help="the wind server's model for --map-planner surrogate")
     ap.add_argument("--seed", type=int, default=PilotsConfig.seed,
                     help="sim seed of the start/target pairs (default: benchmarks.validation's)")
+    ap.add_argument("--forecast-error", default="0,0", metavar="DEG,PCT",
+                    help="the weather report's inlet error for every pilot that reads a forecast (map planners, "
+                         "hybrids): direction off by DEG deg and speed by PCT %%, signs drawn per case (e.g. 10,15)")
     ap.add_argument("--quick", action="store_true", help="one test layout, one Manhattan case (CI)")
     ap.add_argument("--out", default=str(ROOT / "results" / "pilots_cfd.json"))
     a = ap.parse_args(argv)
@@ -298,6 +313,7 @@ def main(argv: list[str] | None = None) -> int:
         print("error: --pilot names must differ", file=sys.stderr)
         return 2
     try:
+        forecast_error = parse_forecast_error(a.forecast_error)
         escapes = [parse_escape(spec) for spec in a.escape]
         map_filters = [parse_map_filter(spec) for spec in a.map_filter]
     except ValueError as e:
@@ -315,7 +331,8 @@ def main(argv: list[str] | None = None) -> int:
                        manhattan_episodes=a.manhattan_episodes or (2 if a.quick else PilotsConfig.manhattan_episodes),
                        split=a.split, quick=a.quick, seed=a.seed, map_planners=tuple(dict.fromkeys(a.map_planner)),
                        surrogate_checkpoint=a.surrogate_checkpoint, hybrid_pilots=tuple(dict.fromkeys(a.hybrid)),
-                       hybrid_planner=a.hybrid_planner, map_filter_pilots=tuple(dict(map_filters).items()))
+                       hybrid_planner=a.hybrid_planner, map_filter_pilots=tuple(dict(map_filters).items()),
+                       forecast_error=forecast_error)
     both = sorted(set(cfg.hybrid_pilots) & set(cfg.escape_pilots))
     if both:
         print(f"error: {both}: a pilot flies either --escape or --hybrid, not both", file=sys.stderr)
