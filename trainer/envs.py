@@ -2,8 +2,9 @@
 maybe a wind-server subprocess we started).
 
 ``WindLink.open()``: connects to ``endpoint``; if a replica serving ``model`` answers health, it is used;
-otherwise (``start_server``) ``python -m wind_server serve --model M --zenoh-listen endpoint`` is started and
-waited for; ``close()`` stops only a server this link started. ``source(prefetch)`` gives the sim's
+otherwise (``start_server``) ``python -m wind_server serve --model M --zenoh-listen endpoint`` is started, waited
+for and kept running by ``trainer.wind_supervisor`` (restarted whenever it dies); ``close()`` stops only a server
+this link started. ``source(prefetch)`` gives the sim's
 ``ProtocolWind`` over ``PrefetchTransfer`` (default) or ``SequentialTransfer``.
 """
 
@@ -15,7 +16,8 @@ from typing import TYPE_CHECKING, Any
 
 from protocol.config import ZenohSessionConfig
 from trainer.curriculum import PhaseTask
-from trainer.wind_process import WindServerProcess, WindServerSpec, probe_health
+from trainer.wind_process import WindServerSpec, probe_health
+from trainer.wind_supervisor import SupervisorConfig, WindSupervisor
 
 if TYPE_CHECKING:   # the simulator and torch load only when an env is built
     from sim_server.vec_env import DistrictVecEnv
@@ -31,8 +33,8 @@ class WindLink:
                  log_path: str | None = None, start_timeout_s: float = 120.0, request_timeout_s: float = 30.0,
                  checkpoint: str | None = None, precision: str | None = None, outage_s: float = 0.0) -> None:
         """``precision``: the surrogate server's ``--precision`` when this link starts one (None: its default).
-        ``outage_s``: how long a source waits for the wind service to come back (0: fail at once). While it
-        waits, a server this link started and that died is started again."""
+        ``outage_s``: how long a source waits for the wind service to come back (0: fail at once); a server this
+        link started is restarted by its supervisor meanwhile, and a supervisor that gave up ends the wait."""
         self.model = model
         self.endpoint = endpoint
         self.start_server = start_server
@@ -41,11 +43,10 @@ class WindLink:
                                    extra_args=extra)
         self.start_timeout_s = start_timeout_s
         self.outage_s = outage_s
-        self.restarts = 0
         self.request_timeout_s = request_timeout_s
         self.session: Any = None
         self.client: Any = None
-        self.proc: WindServerProcess | None = None
+        self.supervisor: WindSupervisor | None = None
         self.sources: list[Any] = []
         self.started_server = False
 
@@ -67,10 +68,12 @@ class WindLink:
             if not self.start_server:
                 raise RuntimeError(f"no wind server answers at {self.endpoint}; start one "
                                    f"(python -m wind_server serve --model {self.model}) or drop --no-start-server")
-            self.proc = WindServerProcess(self.spec, start_timeout_s=self.start_timeout_s)
-            self.proc.start()
+            from tqdm import tqdm
+
+            self.supervisor = WindSupervisor(self.spec, self.client, SupervisorConfig(
+                start_timeout_s=self.start_timeout_s), say=tqdm.write)
             self.started_server = True
-            self.proc.wait_healthy(self.client)
+            self.supervisor.start()       # raises ServerStartError (its log's last lines) when it never serves
             self.client.wait_for_replicas(1, timeout_s=10.0)
         except BaseException:
             self.close()
@@ -88,18 +91,18 @@ class WindLink:
         self.sources.append(src)
         return src
 
+    @property
+    def restarts(self) -> int:
+        """Restarts of the server this link started (0 when it started none)."""
+        return 0 if self.supervisor is None else self.supervisor.restarts
+
     def _on_outage(self, message: str) -> None:
-        """A source waits for the wind service: say so; restart the server this link started if it died."""
+        """A source waits for the wind service: say so; stop waiting when our server's supervisor gave up."""
         from tqdm import tqdm
 
         tqdm.write(message)
-        proc = self.proc
-        if proc is not None and proc.proc is not None and proc.proc.poll() is not None:
-            code = proc.proc.returncode
-            proc.start()
-            self.restarts += 1
-            tqdm.write(f"wind: the server this run started exited ({code}); restarted it (restart {self.restarts}, "
-                       f"log {self.spec.log_path})")
+        if self.supervisor is not None and self.supervisor.failure:
+            raise RuntimeError(self.supervisor.failure)
 
     def close(self) -> None:
         for s in self.sources:
@@ -108,15 +111,15 @@ class WindLink:
             except Exception as e:  # keep closing the rest; report what failed
                 print(f"warning: closing a wind source failed: {e}")
         self.sources.clear()
+        if self.supervisor is not None:     # before the client: a restart in progress still probes health
+            self.supervisor.stop()
+            self.supervisor = None
         if self.client is not None:
             self.client.close()
             self.client = None
         if self.session is not None:
             self.session.close()
             self.session = None
-        if self.proc is not None:
-            self.proc.stop()
-            self.proc = None
 
     def __enter__(self) -> "WindLink":
         return self.open()

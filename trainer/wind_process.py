@@ -4,6 +4,7 @@ The trainer never imports ``wind_server``: it talks to it over zenoh (``protocol
 subprocess it started. ``probe_health`` asks ``windsar/wind/health/*`` for ``HealthReply`` messages;
 ``WindServerProcess`` starts the server in its own process group (so a Ctrl-C in the terminal reaches the
 trainer first, which then stops the server with SIGINT -> SIGTERM -> SIGKILL after grace periods).
+Keeping it running (restarts) is ``trainer.wind_supervisor``'s job.
 """
 
 from __future__ import annotations
@@ -15,7 +16,7 @@ import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, BinaryIO
+from typing import Any, BinaryIO, Callable
 
 from protocol.config import ZenohSessionConfig
 from protocol.schemas import HealthReply
@@ -29,13 +30,15 @@ def probe_health(client: Any, timeout_s: float = 1.0, model: str | None = None) 
 
 @dataclass(frozen=True)
 class WindServerSpec:
-    """How to start the service: ``--model`` and the endpoint it listens on (the trainer connects there)."""
+    """How to start the service: ``--model`` and the endpoint it listens on (the trainer connects there);
+    ``replica_id``: the server's ``--replica-id`` (None: its default, host-pid), which health checks then ask for."""
 
     model: str = "surrogate"
     listen: str = "tcp/127.0.0.1:7447"
     checkpoint: str | None = None
     log_path: str | None = None          # server stdout/stderr go here (None: inherit the terminal)
     extra_args: tuple[str, ...] = ()
+    replica_id: str | None = None
 
     def client_config(self) -> ZenohSessionConfig:
         # the server this process starts, on its own endpoint; credentials / TLS / limits from WINDSAR_ZENOH_*
@@ -65,6 +68,8 @@ class WindServerProcess:
                "--zenoh-mode", "peer", "--zenoh-listen", self.spec.listen, "--zenoh-connect", ""]
         if self.spec.checkpoint:
             cmd += ["--checkpoint", self.spec.checkpoint]
+        if self.spec.replica_id:
+            cmd += ["--replica-id", self.spec.replica_id]
         return cmd + list(self.spec.extra_args)
 
     def start(self) -> None:
@@ -80,16 +85,21 @@ class WindServerProcess:
                                      start_new_session=True, env=env, cwd=str(Path(__file__).resolve().parents[1]),
                                      preexec_fn=_die_with_parent)
 
-    def wait_healthy(self, client: Any) -> HealthReply:
-        """Poll health until this server's model answers; raise if the process dies or the timeout passes."""
+    def wait_healthy(self, client: Any, cancelled: Callable[[], bool] | None = None) -> HealthReply | None:
+        """Poll health until this server answers (its replica id when the spec names one, else its model); raise
+        if the process dies or the timeout passes; None when ``cancelled()`` turns true first."""
         t0 = time.monotonic()
         while time.monotonic() - t0 < self.start_timeout_s:
+            if cancelled is not None and cancelled():
+                return None
             if self.proc is not None and self.proc.poll() is not None:
+                hint = " (without a surrogate checkpoint, choose the analytic model)" if self.spec.model == "surrogate" else ""
                 raise RuntimeError(
                     f"wind server exited with code {self.proc.returncode} before becoming healthy "
                     f"(command: {' '.join(self.command())}; log: {self.spec.log_path or 'terminal'}). "
-                    "Check the log; for a run without a surrogate checkpoint use --wind-model analytic.")
-            replies = probe_health(client, timeout_s=1.0, model=self.spec.model)
+                    f"Check the log{hint}.")
+            replies = [h for h in probe_health(client, timeout_s=1.0, model=self.spec.model)
+                       if not self.spec.replica_id or h.replica_id == self.spec.replica_id]
             if replies:
                 return replies[0]
             time.sleep(0.5)

@@ -4,6 +4,7 @@ when nothing comes back within outage_s it raises."""
 
 from __future__ import annotations
 
+import os
 import threading
 import time
 
@@ -83,15 +84,19 @@ def test_the_trainers_link_restarts_the_server_it_started(tmp_path) -> None:
     link = WindLink("uniform", f"tcp/127.0.0.1:{port}", start_server=True, log_path=str(tmp_path / "wind.log"),
                     outage_s=30.0).open()
     try:
-        assert link.started_server and link.proc is not None and link.proc.proc is not None
-        first = link.proc.proc.pid
-        link.proc.proc.send_signal(signal.SIGKILL)
-        link.proc.proc.wait(timeout=10)
-        link._on_outage("wind: no replica answers (test)")
-        assert link.restarts == 1 and link.proc.proc.pid != first
+        sup = link.supervisor
+        assert link.started_server and sup is not None and sup.pid is not None
+        first = sup.pid
+        os.kill(first, signal.SIGKILL)       # no outage needed: its supervisor sees the death and restarts it
+        deadline = time.monotonic() + 30
+        while link.restarts < 1:
+            assert time.monotonic() < deadline, (tmp_path / "wind.log").read_text()
+            time.sleep(0.2)
+        assert sup.pid != first and sup.failure is None
         link.client.wait_for_replicas(1, timeout_s=20.0)
         deadline = time.monotonic() + 20
         while not any(h.model == "uniform" for h in link.client.health(timeout_s=1.0)):
             assert time.monotonic() < deadline
+        assert "wind: restarted the wind server" in (tmp_path / "wind.log").read_text()
     finally:
         link.close()
