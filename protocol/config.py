@@ -21,6 +21,7 @@ import argparse
 import dataclasses
 import json
 import os
+import re
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Mapping
@@ -35,6 +36,41 @@ _MODES = ("peer", "client", "router")
 
 def _split(value: str) -> tuple[str, ...]:
     return tuple(e.strip() for e in value.split(",") if e.strip())
+
+
+_IP_PROTOCOLS = ("tcp", "udp", "tls", "quic", "ws")
+_PATH_PROTOCOLS = ("unixsock-stream", "unixpipe", "vsock", "serial")
+ENDPOINT_EXPECTED = "a zenoh locator: tcp/HOST:PORT (or udp, tls, quic, ws; port 1-65535) or unixsock-stream/PATH"
+_HOST = re.compile(r"^(\[[0-9A-Fa-f:.%\w]+\]|[A-Za-z0-9]([A-Za-z0-9.\-_]*[A-Za-z0-9])?)$")
+
+
+def endpoint_problem(text: str) -> str | None:
+    """None for a well-formed zenoh endpoint (``tcp/127.0.0.1:7447``, ``udp/[::1]:7447``,
+    ``unixsock-stream/PATH``; a ``?metadata`` / ``#config`` tail is allowed), else what is expected."""
+    loc = str(text).strip().split("#", 1)[0].split("?", 1)[0]
+    proto, sep, addr = loc.partition("/")
+    if not sep or not addr:
+        return ENDPOINT_EXPECTED
+    if proto in _PATH_PROTOCOLS:
+        return None
+    if proto not in _IP_PROTOCOLS:
+        return f"{ENDPOINT_EXPECTED} ({proto!r} is no zenoh protocol)"
+    host, colon, port = addr.rpartition(":")
+    if not colon or not _HOST.match(host):
+        return f"{ENDPOINT_EXPECTED} ({addr!r} is not HOST:PORT)"
+    if not port.isdigit() or not 1 <= int(port) <= 65535:
+        return f"{ENDPOINT_EXPECTED} (port {port!r} is not in 1-65535)"
+    return None
+
+
+def endpoint_list(text: str) -> tuple[str, ...]:
+    """``argparse`` ``type=`` of a comma-separated endpoint list ('' = none); a bad one is an argparse error."""
+    eps = _split(text)
+    for ep in eps:
+        problem = endpoint_problem(ep)
+        if problem:
+            raise argparse.ArgumentTypeError(f"expected {problem}, got {ep!r}")
+    return eps
 
 
 @dataclass(frozen=True)
@@ -170,10 +206,18 @@ def add_cli_args(parser: argparse.ArgumentParser) -> None:
     """Add --zenoh-mode, --zenoh-listen, --zenoh-connect (comma-separated endpoints), --shm/--no-shm."""
     g = parser.add_argument_group("zenoh (defaults: loopback tcp/127.0.0.1:7447, then WINDSAR_ZENOH_* env)")
     g.add_argument("--zenoh-mode", choices=_MODES, default=None, help="session mode (peer|client|router)")
-    g.add_argument("--zenoh-listen", default=None, help="comma-separated listen endpoints ('' = none)")
-    g.add_argument("--zenoh-connect", default=None, help="comma-separated connect endpoints, e.g. tcp/host:7447")
+    g.add_argument("--zenoh-listen", default=None, type=_checked_list,
+                   help="comma-separated listen endpoints ('' = none)")
+    g.add_argument("--zenoh-connect", default=None, type=_checked_list,
+                   help="comma-separated connect endpoints, e.g. tcp/host:7447")
     g.add_argument("--shm", dest="zenoh_shm", action="store_true", default=None, help="zenoh shared memory on")
     g.add_argument("--no-shm", dest="zenoh_shm", action="store_false", help="zenoh shared memory off (pure TCP)")
+
+
+def _checked_list(text: str) -> str:
+    """The flag's text, once every endpoint in it is well formed (``from_cli`` splits it)."""
+    endpoint_list(text)
+    return text
 
 
 def from_cli(args: argparse.Namespace, role: str = "client") -> ZenohSessionConfig:

@@ -13,6 +13,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from protocol.bounds import check_fields, setting
+from protocol.layout import INLET_SPEED_RANGE_MS
+
 POLICY_CLASS = "trainer.model:PaperLSTMPolicy"
 
 
@@ -20,15 +23,18 @@ POLICY_CLASS = "trainer.model:PaperLSTMPolicy"
 class ModelConfig:
     """Actor and critic network (see trainer/model.py). The critic uses the same architecture, own weights."""
 
-    hidden_dims: tuple[int, ...] = (256, 256)
-    conv_channels: int = 32
-    rnn_hidden_dim: int = 128    # LSTM width: the paper gives none; 128 makes the PPO update ~2.5x cheaper on CPU
-    activation: str = "elu"
+    hidden_dims: tuple[int, ...] = setting((256, 256), ge=1, lengths=(1, 2, 3, 4))
+    conv_channels: int = setting(32, ge=1)
+    rnn_hidden_dim: int = setting(128, ge=1)  # LSTM width: the paper gives none; 128: the PPO update ~2.5x cheaper
+    activation: str = setting("elu", nonempty=True)
     obs_normalization: bool = True
-    box_start: int = 0          # index of the first of the 72 box-vertex values in the 87-value observation
-    init_std: float = 0.6       # initial Gaussian std of the (normalised, [-1, 1]) velocity command
+    box_start: int = setting(0, ge=0)     # index of the first of the 72 box-vertex values in the 87-value observation
+    init_std: float = setting(0.6, gt=0)  # initial Gaussian std of the (normalised, [-1, 1]) velocity command
     box_features: bool = True   # add trainer.model.box_geometry (explicit wall distance/direction) to the trunk
     edge_features: bool = True  # add trainer.model.edge_geometry (district-edge proximity) to the trunk
+
+    def __post_init__(self) -> None:
+        check_fields(self)
 
 
 @dataclass(frozen=True)
@@ -38,18 +44,21 @@ class PPOConfig:
     KL exceeds 2 x ``desired_kl``, down to a floor of 1e-5) sat at that floor in development runs. The value clip is
     off: returns reach ~100 (distance reward) and rsl-rl's clip is an absolute +-clip_param."""
 
-    num_learning_epochs: int = 4
-    num_mini_batches: int = 4
-    clip_param: float = 0.2
-    gamma: float = 0.99
-    lam: float = 0.95
-    value_loss_coef: float = 0.5
-    entropy_coef: float = 0.003
-    learning_rate: float = 5e-4
-    max_grad_norm: float = 1.0
+    num_learning_epochs: int = setting(4, ge=1, help="PPO epochs over each rollout")
+    num_mini_batches: int = setting(4, ge=1)
+    clip_param: float = setting(0.2, gt=0)
+    gamma: float = setting(0.99, gt=0, le=1)
+    lam: float = setting(0.95, ge=0, le=1)
+    value_loss_coef: float = setting(0.5, ge=0)
+    entropy_coef: float = setting(0.003, ge=0)
+    learning_rate: float = setting(5e-4, gt=0)
+    max_grad_norm: float = setting(1.0, gt=0)
     use_clipped_value_loss: bool = False
-    schedule: str = "fixed"
-    desired_kl: float = 0.01
+    schedule: str = setting("fixed", choices=("fixed", "adaptive"))
+    desired_kl: float = setting(0.01, gt=0)
+
+    def __post_init__(self) -> None:
+        check_fields(self)
 
 
 @dataclass(frozen=True)
@@ -61,34 +70,47 @@ class CurriculumConfig:
     Thresholds: phase 3 (headwinds up to 20 m/s against a 13.4 m/s drone) has episodes no policy can finish,
     hence the lower 3->4 threshold; 0.75 / 0.65 keep the curriculum moving within a CPU-hours budget."""
 
-    advance_success: tuple[float, float, float] = (0.75, 0.65, 0.50)
-    window_episodes: int = 200
-    min_iterations_per_phase: int = 10
-    start_phase: int = 1
-    lr_max: float = 5e-4
-    lr_min: float = 5e-5
-    lr_cycle_iterations: int = 50
-    speed_range_ms: tuple[float, float] = (1.3, 20.0)
-    fixed_phase_iterations: tuple[int, ...] = ()   # (n1, n2, n3): a fixed schedule instead of the thresholds
+    advance_success: tuple[float, float, float] = setting((0.75, 0.65, 0.50), ge=0, le=1,
+                                                          help="success thresholds for phases 1->2, 2->3, 3->4")
+    window_episodes: int = setting(200, ge=1)
+    min_iterations_per_phase: int = setting(10, ge=0)
+    start_phase: int = setting(1, ge=1, le=4, help="curriculum phase of a new run")
+    lr_max: float = setting(5e-4, gt=0)
+    lr_min: float = setting(5e-5, gt=0)
+    lr_cycle_iterations: int = setting(50, ge=1)
+    speed_range_ms: tuple[float, float] = setting(INLET_SPEED_RANGE_MS, ge=0)
+    # (n1, n2, n3): a fixed schedule instead of the thresholds
+    fixed_phase_iterations: tuple[int, ...] = setting((), ge=1, lengths=(0, 3),
+                                                      help="N1,N2,N3: phase k lasts Nk iterations")
+
+    def __post_init__(self) -> None:
+        check_fields(self)
+
+
+WIND_MODELS = ("surrogate", "analytic", "uniform")
+TRANSFERS = ("prefetch", "sequential")
 
 
 @dataclass(frozen=True)
 class WindConfig:
     """Where wind comes from during training: a wind-server subprocess (``model``) through a transfer."""
 
-    model: str = "surrogate"            # surrogate | analytic | uniform (the server's --model)
-    transfer: str = "prefetch"          # prefetch | sequential
+    model: str = setting("surrogate", choices=WIND_MODELS)   # the server's --model
+    transfer: str = setting("prefetch", choices=TRANSFERS)
     start_server: bool = True           # start `python -m wind_server serve` unless one already answers
-    server_start_timeout_s: float = 120.0
-    request_timeout_s: float = 30.0
-    precision: str = "auto"             # the surrogate server's --precision when the trainer starts it
-    outage_s: float = 900.0             # ride out a wind-service outage this long (backoff), then stop with an error
-    pool_fields: str = "openfoam"       # with a CFD pool: its OpenFOAM fields, or "service" (the model's own
-                                        # fields of the pool's layouts and directions: a control run)
+    server_start_timeout_s: float = setting(120.0, gt=0)
+    request_timeout_s: float = setting(30.0, gt=0)
+    # the surrogate server's --precision when the trainer starts it
+    precision: str = setting("auto", choices=("auto", "fp32", "bf16"))
+    outage_s: float = setting(900.0, ge=0)  # ride out a wind-service outage this long (backoff), then stop with an error
+    # with a CFD pool: its OpenFOAM fields, or "service" (the model's own fields of the pool's layouts and
+    # directions: a control run)
+    pool_fields: str = setting("openfoam", choices=("openfoam", "service"))
 
     def __post_init__(self) -> None:
         if self.pool_fields not in ("openfoam", "service"):
             raise ValueError(f"WindConfig.pool_fields: {self.pool_fields!r} is not 'openfoam' or 'service'")
+        check_fields(self)
 
 
 @dataclass(frozen=True)
@@ -102,18 +124,21 @@ class ImitationConfig:
     value against GAE returns, so that PPO starts from a fitted critic). 0 iterations = pure PPO (the paper).
     Why and how it was measured: docs/TRAINING.md."""
 
-    iterations: int = 1500
-    num_learning_epochs: int = 3
-    num_mini_batches: int = 4         # gradient steps per epoch (groups of whole env trajectories)
-    learning_rate: float = 1e-3
-    beta_start: float = 0.5
-    beta_end: float = 0.1
-    beta_decay_iterations: int = 150
-    action_noise: float = 0.1
-    value_loss_coef: float = 0.5
-    near_weight: float = 4.0          # action-loss weight 1 + near_weight * exp(-wall distance / 15 m)
-    std_after: float = 0.25           # the policy's Gaussian std when PPO takes over
-    expert_cell_m: float = 4.0        # ExpertConfig.cell_m (the rest of ExpertConfig keeps its defaults)
+    iterations: int = setting(1500, ge=0, help="DAgger warm-start iterations before PPO (0 = pure PPO)")
+    num_learning_epochs: int = setting(3, ge=1)
+    num_mini_batches: int = setting(4, ge=1)  # gradient steps per epoch (groups of whole env trajectories)
+    learning_rate: float = setting(1e-3, gt=0)
+    beta_start: float = setting(0.5, ge=0, le=1)
+    beta_end: float = setting(0.1, ge=0, le=1)
+    beta_decay_iterations: int = setting(150, ge=0)
+    action_noise: float = setting(0.1, ge=0)
+    value_loss_coef: float = setting(0.5, ge=0)
+    near_weight: float = setting(4.0, ge=0)   # action-loss weight 1 + near_weight * exp(-wall distance / 15 m)
+    std_after: float = setting(0.25, gt=0)    # the policy's Gaussian std when PPO takes over
+    expert_cell_m: float = setting(4.0, gt=0)  # ExpertConfig.cell_m (the rest of ExpertConfig keeps its defaults)
+
+    def __post_init__(self) -> None:
+        check_fields(self)
 
 
 @dataclass(frozen=True)
@@ -139,7 +164,7 @@ class ShieldConfig:
     # stuck recovery (trainer/escape.py), applied before the filter; off unless asked for
     escape: bool = False
     escape_window_s: float = 10.0       # progress is measured over this window
-    escape_progress_m: float = 5.0      # closing on the target by less than this in the window = stuck
+    escape_progress_m: float = setting(5.0, ge=0)  # closing on the target by less than this in the window = stuck
     escape_detour_s: float = 8.0        # the first detour's duration (x escape_growth for each further one); 0: none
     escape_terminal_m: float = 50.0     # a stuck drone this close to the target flies straight at it
     escape_growth: float = 1.5          # each further detour of an episode lasts this factor longer
@@ -153,19 +178,21 @@ class ShieldConfig:
                 and self.escape_growth >= 1.0):
             raise ValueError(f"ShieldConfig: need escape_window_s > 0, escape_detour_s >= 0, escape_terminal_m "
                              f">= 0 and escape_growth >= 1; got {self}")
+        check_fields(self)
 
 
 @dataclass(frozen=True)
 class TrainConfig:
     """Everything a training run needs; saved as ``<checkpoint>.json``."""
 
-    num_envs: int = 64
-    num_steps_per_env: int = 64
-    max_iterations: int = 3000
-    seed: int = 1
-    save_every: int = 10                 # iterations between checkpoints (atomic write)
-    snapshot_iterations: tuple[int, ...] = ()   # also keep it{N:04d}.pt after these iterations (learning check)
-    run_dir: str = "runs/train"
+    num_envs: int = setting(64, ge=1, help="envs simulated in parallel")
+    num_steps_per_env: int = setting(64, ge=1, help="steps per env in each rollout")
+    max_iterations: int = setting(3000, ge=1, help="the run ends after this many iterations")
+    seed: int = setting(1, ge=0, le=2**32 - 1, help="seed of the layouts, the start/target draws and torch")
+    save_every: int = setting(10, ge=1, help="iterations between checkpoints (atomic write)")
+    # also keep it{N:04d}.pt after these iterations (learning check)
+    snapshot_iterations: tuple[int, ...] = setting((), ge=1)
+    run_dir: str = setting("runs/train", nonempty=True)
     model: ModelConfig = field(default_factory=ModelConfig)
     ppo: PPOConfig = field(default_factory=PPOConfig)
     curriculum: CurriculumConfig = field(default_factory=CurriculumConfig)
@@ -173,11 +200,12 @@ class TrainConfig:
     imitation: ImitationConfig = field(default_factory=ImitationConfig)
     shield: ShieldConfig = field(default_factory=ShieldConfig)
     sim_overrides: dict[str, Any] = field(default_factory=dict)   # extra SimConfig fields (e.g. max_episode_s)
-    torch_threads: int = 1
+    torch_threads: int = setting(1, ge=1)
     # PPO update on a second thread during the next rollout (trainer/overlap.py: policy lag of one update)
     overlap_update: bool = False
 
     def __post_init__(self) -> None:
+        check_fields(self)
         if self.overlap_update and self.torch_threads != 1:
             raise ValueError(f"overlap_update needs torch_threads=1 (got {self.torch_threads}): the rollout and the "
                              "update each run on one core; pass --threads 1 or --no-overlap-update")
@@ -283,7 +311,8 @@ def quick_config(run_dir: str = "runs/quick") -> TrainConfig:
     success over 30 episodes and then uses the analytic wind model, so no surrogate checkpoint is needed).
     Snapshots after iterations 40 and 80 feed ``trainer.train.learning_check`` (the policy alone on the same 16
     still-air episodes at 0 / 40 / 80 / 120). Measured with `make up-quick` on the 2-core development CPU: 116 s of
-    training, 145 s in all; success 0.00 / 0.19 / 0.25 / 0.31, mean reward -10.9 / 63.5 / 73.1 / 83.7."""
+    training, 145 s in all; over seeds 1-3 (min-max; one episode is 0.06) success 0.00 / 0.00-0.38 / 0.00-0.19 /
+    0.12-0.19, mean reward -10.9 / 49-75 / 54-73 / 75-78 (results/quick_learning_spread.json)."""
     return TrainConfig(
         num_envs=32, num_steps_per_env=32, max_iterations=120, save_every=10, run_dir=run_dir,
         snapshot_iterations=(40, 80),

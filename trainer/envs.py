@@ -14,16 +14,15 @@ import dataclasses
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from protocol.config import ZenohSessionConfig
-from trainer.curriculum import PhaseTask
+from protocol.config import DEFAULT_ENDPOINT, ZenohSessionConfig
 from trainer.wind_process import WindServerSpec, probe_health
 from trainer.wind_supervisor import SupervisorConfig, WindSupervisor
 
 if TYPE_CHECKING:   # the simulator and torch load only when an env is built
+    from sim_server.config import TaskConfig
     from sim_server.vec_env import DistrictVecEnv
     from trainer.shield import ShieldedEnv
 
-DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
 
 
 class WindLink:
@@ -128,18 +127,12 @@ class WindLink:
         self.close()
 
 
-def sim_task(task: PhaseTask, max_episode_s: float | None = None) -> Any:
-    """The sim's ``TaskConfig`` for a curriculum ``PhaseTask``."""
-    from sim_server.config import TaskConfig
-
-    kw: dict[str, Any] = dict(wind_mode=task.wind_mode, speed_range_ms=tuple(task.speed_range_ms),
-                              retry_on_timeout=task.retry_on_timeout, stuck_penalty=task.stuck_penalty)
-    if max_episode_s is not None:
-        kw["max_episode_s"] = max_episode_s
-    return TaskConfig(**kw)
+def sim_task(task: TaskConfig, max_episode_s: float | None = None) -> TaskConfig:
+    """``task`` with the time limit ``max_episode_s`` (None: its own)."""
+    return task if max_episode_s is None else dataclasses.replace(task, max_episode_s=float(max_episode_s))
 
 
-def make_sim_config(num_envs: int, seed: int, task: PhaseTask, wind_source: str = "none",
+def make_sim_config(num_envs: int, seed: int, task: TaskConfig, wind_source: str = "none",
                     overrides: dict[str, Any] | None = None, **extra: Any) -> Any:
     """``SimConfig`` with ``overrides`` (JSON-able dict of SimConfig fields; ``task_max_episode_s`` sets the time
     limit) and ``extra`` keyword fields."""

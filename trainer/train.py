@@ -16,7 +16,6 @@ the wind server we started is stopped, exit code 130.
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import platform
@@ -26,22 +25,27 @@ import time
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-import torch
-
-from trainer.checkpoint import checkpoint_meta, truncate_metrics
+from protocol.cli import InputError, exit_code, report
+from trainer.checkpoint_peek import LATEST
 from trainer.config import TrainConfig, save_json_atomic
-from trainer.curriculum import PhaseTask, phase_needs_wind, task_for_phase
+from trainer.curriculum import phase_needs_wind, task_for_phase
 from trainer.envs import WindLink, make_env, make_sim_config, repo_root
-from trainer.runner import LATEST, CurriculumRunner, StopRequested, snapshot_name
-from trainer.train_cli import POLICY_PATH, parse_args, resolve_config
+from trainer.train_cli import POLICY_PATH, RunOptions, TrainPlan, parse_args, plan_run
 
+# torch, rsl-rl and the simulator load in run(), after the command line and its files have been checked
 if TYPE_CHECKING:
+    from sim_server.config import TaskConfig
     from sim_server.vec_env import DistrictVecEnv
+    from trainer.runner import CurriculumRunner
     from trainer.shield import ShieldedEnv
 
 
 def export_policy(run_dir: Path, dest: str = POLICY_PATH) -> Path:
     """Copy latest.pt (+ .json, the per-iteration metrics log) to ``dest`` atomically."""
+    import torch
+
+    from trainer.checkpoint import checkpoint_meta
+
     src = run_dir / LATEST
     dst = repo_root() / dest
     dst.parent.mkdir(parents=True, exist_ok=True)
@@ -75,8 +79,9 @@ def learning_check(run_dir: Path, cfg: TrainConfig, episodes: int = QUICK_CHECK_
     exploration noise): the quick run's honest learning curve, written to ``learning_check.json``. The bar
     cannot show it in 120 iterations: during DAgger most episodes are flown by the planner, the first student
     episodes to finish are the short successes, and the timeouts end last."""
-    from trainer.eval_cli import parse_args as eval_args
-    from trainer.evaluate import evaluate
+    from trainer.checkpoint import checkpoint_meta
+    from trainer.evaluate import EvalConfig, evaluate
+    from trainer.runner import snapshot_name
 
     final = int(checkpoint_meta(run_dir / LATEST)["iteration"])
     points = [(0, run_dir / INITIAL)] + [(n, run_dir / snapshot_name(n)) for n in cfg.snapshot_iterations
@@ -84,10 +89,8 @@ def learning_check(run_dir: Path, cfg: TrainConfig, episodes: int = QUICK_CHECK_
     points.append((final, run_dir / LATEST))
     curve = []
     for it, path in points:
-        a = eval_args(["--checkpoint", str(path), "--episodes", str(episodes), "--seed", str(seed),
-                       "--wind", "none", "--num-envs", str(episodes), "--plots", "0", "--no-feasibility",
-                       "--out", str(run_dir / f"check_{path.stem}")])
-        r = evaluate(a)
+        r = evaluate(EvalConfig(checkpoint=str(path), episodes=episodes, seed=seed, wind="none", num_envs=episodes,
+                                plots=0, feasibility=False, out=str(run_dir / f"check_{path.stem}")))
         curve.append({"iteration": it, "checkpoint": path.name, "success_rate": r["success_rate"],
                       "collision_rate": r["collision_rate"], "mean_reward": r["mean_reward"]})
     save_json_atomic(run_dir / "learning_check.json", {"episodes": episodes, "seed": seed, "wind": "none",
@@ -102,14 +105,16 @@ def learning_check(run_dir: Path, cfg: TrainConfig, episodes: int = QUICK_CHECK_
         "  reward    " + "".join(f"{c['mean_reward']:8.1f}" for c in curve)])
 
 
-def header(cfg: TrainConfig, run_dir: Path, resume_path: Path | None, args: argparse.Namespace) -> str:
+def header(cfg: TrainConfig, run_dir: Path, resume_path: Path | None, opts: RunOptions) -> str:
     """What this run does, where it writes, how to resume, and what the progress bar's fields mean."""
+    from trainer.checkpoint import checkpoint_meta
+
     c = cfg.curriculum
     start = 0
     if resume_path is not None:
         start = int(checkpoint_meta(resume_path)["iteration"])
     n_dagger = max(0, cfg.imitation.iterations - start)
-    total = cfg.max_iterations - start if args.iterations is None else min(args.iterations, cfg.max_iterations - start)
+    total = cfg.max_iterations - start if opts.iterations is None else min(opts.iterations, cfg.max_iterations - start)
     samples = cfg.num_envs * cfg.num_steps_per_env
     rule = (f"fixed schedule: phases 1-3 last {', '.join(map(str, c.fixed_phase_iterations))} iterations"
             if c.fixed_phase_iterations else
@@ -137,20 +142,26 @@ def header(cfg: TrainConfig, run_dir: Path, resume_path: Path | None, args: argp
     return "\n".join(lines)
 
 
-def run(args: argparse.Namespace) -> int:
-    cfg, run_dir, resume_path = resolve_config(args)
+def run(plan: TrainPlan) -> int:
+    """Train as the checked ``plan`` says (``trainer.train_cli.plan_run``); returns the exit status."""
+    cfg, run_dir, resume_path, opts = plan.cfg, plan.run_dir, plan.resume_path, plan.options
+    import torch
+
+    from trainer.checkpoint import checkpoint_meta, truncate_metrics
+    from trainer.runner import CurriculumRunner, StopRequested
+
     torch.set_num_threads(cfg.torch_threads)
     torch.manual_seed(cfg.seed)
     run_dir.mkdir(parents=True, exist_ok=True)
     save_json_atomic(run_dir / "train_config.json", cfg.to_json_dict())
-    print(header(cfg, run_dir, resume_path, args), flush=True)
+    print(header(cfg, run_dir, resume_path, opts), flush=True)
     if resume_path is not None:      # iterations after the checkpoint run again: their old metrics lines go
         dropped = truncate_metrics(run_dir / "metrics.jsonl", int(checkpoint_meta(resume_path)["iteration"]))
         if dropped:
             print(f"resume: dropped {dropped} metrics line(s) after the checkpoint's iteration (they run again)")
     t_start = time.monotonic()
-    deadline = None if args.max_minutes is None else t_start + 60.0 * args.max_minutes
-    remaining = args.iterations
+    deadline = None if opts.max_minutes is None else t_start + 60.0 * opts.max_minutes
+    remaining = opts.iterations
     link: WindLink | None = None
     code = 0
     ckpt = resume_path
@@ -179,12 +190,12 @@ def run(args: argparse.Namespace) -> int:
                     sim_wind = "cfd_pool"     # OpenFOAM fields from the pool file (all envs: no wind server)
                 if phase_needs_wind(phase) and (sim_wind != "cfd_pool" or pool_frac < 1.0):
                     if link is None:
-                        link = WindLink(cfg.wind.model, args.wind_endpoint, cfg.wind.start_server,
+                        link = WindLink(cfg.wind.model, opts.wind_endpoint, cfg.wind.start_server,
                                         log_path=str(run_dir / "wind_server.log"),
                                         start_timeout_s=cfg.wind.server_start_timeout_s,
                                         request_timeout_s=cfg.wind.request_timeout_s,
                                         precision=cfg.wind.precision, outage_s=cfg.wind.outage_s).open()
-                        print(f"wind: {cfg.wind.model} at {args.wind_endpoint} "
+                        print(f"wind: {cfg.wind.model} at {opts.wind_endpoint} "
                               f"({'started here' if link.started_server else 'already running'}), "
                               f"transfer {cfg.wind.transfer}")
                     wind_src = link.source(prefetch=cfg.wind.transfer == "prefetch")
@@ -192,7 +203,7 @@ def run(args: argparse.Namespace) -> int:
                                           wind_source=sim_wind, overrides=cfg.sim_overrides)
                 env = make_env(sim_cfg, wind=wind_src, shield=cfg.shield)
                 try:
-                    def apply_task(t: PhaseTask, e: DistrictVecEnv | ShieldedEnv = env) -> None:
+                    def apply_task(t: TaskConfig, e: DistrictVecEnv | ShieldedEnv = env) -> None:
                         e.set_task(_sim_task(t, cfg))
 
                     def wind_wait_s(s: Any = wind_src) -> float:
@@ -202,18 +213,18 @@ def run(args: argparse.Namespace) -> int:
                                               extra_json={"sim_config": json.loads(sim_cfg.to_json())})
                     if ckpt is not None:
                         runner.load(str(ckpt))
-                    elif args.quick and not (run_dir / INITIAL).exists():
+                    elif opts.quick and not (run_dir / INITIAL).exists():
                         runner.save(str(run_dir / INITIAL))    # the untrained policy, for the before/after check
                     start_phase = runner.curriculum.phase
 
                     def should_stop(runner: CurriculumRunner = runner, start_phase: int = start_phase) -> bool:
                         if deadline is not None and time.monotonic() > deadline:
                             return True
-                        if args.stop_at_phase is not None and runner.curriculum.phase >= args.stop_at_phase:
+                        if opts.stop_at_phase is not None and runner.curriculum.phase >= opts.stop_at_phase:
                             return True
                         return phase_needs_wind(runner.curriculum.phase) != phase_needs_wind(start_phase)
 
-                    n = runner.train(left, stop=stop, progress=not args.no_progress, should_stop=should_stop)
+                    n = runner.train(left, stop=stop, progress=opts.progress, should_stop=should_stop)
                 finally:
                     getattr(env, "close", lambda: None)()
                 if remaining is not None:
@@ -222,8 +233,8 @@ def run(args: argparse.Namespace) -> int:
                 if stop.flag:
                     code = 130
                     break
-                if args.stop_at_phase is not None and runner.curriculum.phase >= args.stop_at_phase:
-                    print(f"--stop-at-phase {args.stop_at_phase}: stopped at iteration "
+                if opts.stop_at_phase is not None and runner.curriculum.phase >= opts.stop_at_phase:
+                    print(f"--stop-at-phase {opts.stop_at_phase}: stopped at iteration "
                           f"{runner.current_learning_iteration} (checkpoint {run_dir / LATEST})")
                     break
                 if deadline is not None and time.monotonic() > deadline:
@@ -244,9 +255,9 @@ def run(args: argparse.Namespace) -> int:
                           "phase": meta["curriculum"]["phase"], "wall_s": round(time.monotonic() - t_start, 1),
                           **{k: meta["metrics"].get(k) for k in ("success_rate", "window_success_rate",
                                                                   "collision_rate", "mean_reward")}}))
-        if args.quick and args.iterations is None and (run_dir / INITIAL).exists() and code == 0:
+        if opts.quick and opts.iterations is None and (run_dir / INITIAL).exists() and code == 0:
             print(learning_check(run_dir, cfg))   # the full quick budget ran: how much did it learn?
-        if args.export:
+        if opts.export:
             print(f"exported {export_policy(run_dir)}")
     return code
 
@@ -274,7 +285,17 @@ def _sim_task(task: Any, cfg: TrainConfig) -> Any:
 
 
 def main(argv: list[str] | None = None) -> int:
-    return run(parse_args(argv))
+    """Parse and check every flag and input file (no torch yet), then train; a bad one: one line, exit 2."""
+    try:
+        args = parse_args(argv)
+        plan = plan_run(args)
+    except SystemExit as e:          # argparse: --help (0) or its one-line error (2)
+        return exit_code(e)
+    except InputError as e:
+        return report(e)
+    if args.check_args:
+        return 0
+    return run(plan)
 
 
 if __name__ == "__main__":

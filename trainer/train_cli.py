@@ -1,41 +1,93 @@
-"""The command line of ``python -m trainer.train``: its flags, and the training config they resolve to (a new
-run's defaults, or a resumed checkpoint's own settings with only the given flags changed)."""
+"""The command line of ``python -m trainer.train`` / ``python -m trainer.main``: its flags, and the training config
+they resolve to (a new run's defaults, or a resumed checkpoint's own settings with only the given flags changed).
+
+Nothing here imports torch or builds the simulator: every flag is parsed against the bounds declared on the
+config fields (``protocol.bounds``), and ``resolve_config`` checks the resolved config and every input file
+(``trainer.train_checks``) before the training machinery loads. A bad flag or file is one line on stderr naming
+the flag, the value and what is expected, exit status 2 (``protocol.cli``).
+"""
 
 from __future__ import annotations
 
 import argparse
 import dataclasses
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from trainer.checkpoint import CheckpointError, checkpoint_meta
-from trainer.config import TrainConfig, WindConfig, quick_config
-from trainer.envs import DEFAULT_ENDPOINT
-from trainer.runner import LATEST
+from protocol.bounds import flag_parser, setting
+from protocol.cli import InputError, OneLineParser
+from protocol.config import DEFAULT_ENDPOINT, ENDPOINT_EXPECTED, endpoint_problem
+from trainer.checkpoint_peek import LATEST, PeekError, peek_checkpoint
+from trainer.config import (
+    TRANSFERS,
+    WIND_MODELS,
+    CurriculumConfig,
+    ImitationConfig,
+    PPOConfig,
+    TrainConfig,
+    WindConfig,
+    quick_config,
+)
+from trainer.train_checks import blame, check_cfd_pool, check_layout, check_run_dir, check_sim_overrides
 
 POLICY_PATH = "checkpoints/policy.pt"
+PROG = "python -m trainer.train"
 
 
-def parse_args(argv: list[str] | None) -> argparse.Namespace:
-    ap = argparse.ArgumentParser(description="Train the WindSAR PPO-LSTM policy (4-phase curriculum).")
+@dataclass(frozen=True)
+class RunOptions:
+    """The options of one invocation that the saved config does not hold."""
+
+    iterations: int | None = setting(None, ge=1, help="iterations in this invocation (default: to the config's "
+                                                      "max_iterations)")
+    max_minutes: float | None = setting(None, gt=0, help="stop cleanly (checkpoint) after this long")
+    wind_endpoint: str = setting(DEFAULT_ENDPOINT, check=endpoint_problem, expect=ENDPOINT_EXPECTED,
+                                 help="zenoh endpoint of the wind server")
+    cfd_pool_fraction: float | None = setting(
+        None, gt=0, le=1, help="with --cfd-pool: the share of the envs flown in the pool's OpenFOAM fields (default "
+                               "1: all); the others fly random layouts in the wind service's fields beside them")
+    quick: bool = False                  # the quick setting: also save the untrained policy and run the check
+    stop_at_phase: int | None = setting(None, ge=2, le=4, help="stop cleanly once the curriculum reaches it")
+    progress: bool = True                # the tqdm bar
+    export: bool = False                 # copy the final checkpoint to POLICY_PATH
+
+
+@dataclass(frozen=True)
+class TrainPlan:
+    """One checked training invocation: the config it trains, where, the checkpoint it resumes (None: a new run)
+    and the options of this invocation. ``plan_run`` builds it from the command line; ``trainer.train.run``
+    takes it, so nothing past the CLI reads an argparse Namespace."""
+
+    cfg: TrainConfig
+    run_dir: Path
+    resume_path: Path | None
+    options: RunOptions
+
+
+def build_parser(prog: str = PROG) -> argparse.ArgumentParser:
+    ap = OneLineParser(prog=prog, description="Train the WindSAR PPO-LSTM policy (4-phase curriculum).")
     ap.add_argument("--quick", action="store_true", help="small setting that shows learning in a few minutes")
     ap.add_argument("--resume", action="store_true", help="continue <run-dir>/latest.pt (or --resume-from)")
     ap.add_argument("--resume-from", default=None, help="checkpoint to continue from, e.g. checkpoints/policy.pt")
     ap.add_argument("--run-dir", default=None, help="run directory (default runs/train, runs/quick for --quick)")
-    ap.add_argument("--transfer", choices=("prefetch", "sequential"), default=None)
-    ap.add_argument("--wind-model", choices=("surrogate", "analytic", "uniform"), default=None,
+    ap.add_argument("--transfer", choices=TRANSFERS, default=None)
+    ap.add_argument("--wind-model", choices=WIND_MODELS, default=None,
                     help="the wind server's --model (analytic: no surrogate checkpoint needed)")
-    ap.add_argument("--wind-endpoint", default=DEFAULT_ENDPOINT, help="zenoh endpoint of the wind server")
+    ap.add_argument("--wind-endpoint", default=DEFAULT_ENDPOINT, type=flag_parser(RunOptions, "wind_endpoint"),
+                    help="zenoh endpoint of the wind server")
     ap.add_argument("--no-start-server", action="store_true", help="never start a wind server; need a running one")
-    ap.add_argument("--iterations", type=int, default=None, help="iterations in this invocation (default: to the "
-                                                                  "config's max_iterations)")
-    ap.add_argument("--max-iterations", type=int, default=None,
+    ap.add_argument("--iterations", type=flag_parser(RunOptions, "iterations"), default=None,
+                    help="iterations in this invocation (default: to the config's max_iterations)")
+    ap.add_argument("--max-iterations", type=flag_parser(TrainConfig, "max_iterations"), default=None,
                     help="raise (or lower) the config's max_iterations, e.g. to continue a finished run")
-    ap.add_argument("--max-minutes", type=float, default=None, help="stop cleanly (checkpoint) after this long")
-    ap.add_argument("--num-envs", type=int, default=None)
-    ap.add_argument("--steps-per-env", type=int, default=None)
-    ap.add_argument("--seed", type=int, default=None)
-    ap.add_argument("--save-every", type=int, default=None, help="iterations between checkpoints (default: config)")
+    ap.add_argument("--max-minutes", type=flag_parser(RunOptions, "max_minutes"), default=None,
+                    help="stop cleanly (checkpoint) after this long")
+    ap.add_argument("--num-envs", type=flag_parser(TrainConfig, "num_envs"), default=None)
+    ap.add_argument("--steps-per-env", type=flag_parser(TrainConfig, "num_steps_per_env"), default=None)
+    ap.add_argument("--seed", type=flag_parser(TrainConfig, "seed"), default=None)
+    ap.add_argument("--save-every", type=flag_parser(TrainConfig, "save_every"), default=None,
+                    help="iterations between checkpoints (default: config)")
     ap.add_argument("--layout", default=None,
                     help="layout JSON (DESIGN.md) flown in every episode instead of random districts, e.g. a street "
                          "grid (python -m protocol.street_grid)")
@@ -43,13 +95,14 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
                     help="stop cleanly (checkpoint) as soon as the curriculum reaches this phase, e.g. 2 for a "
                          "phase-1 checkpoint that several runs continue from (benchmarks.fig12)")
     ap.add_argument("--phase-iterations", default=None,
+                    type=flag_parser(CurriculumConfig, "fixed_phase_iterations", lengths=(3,)),
                     help="N1,N2,N3: a fixed schedule (phase k lasts Nk iterations) instead of the success "
                          "thresholds; also applies to a resumed run")
-    ap.add_argument("--advance-success", default=None,
+    ap.add_argument("--advance-success", default=None, type=flag_parser(CurriculumConfig, "advance_success"),
                     help="A,B,C: success thresholds for phases 1->2, 2->3, 3->4 over the curriculum window; also "
                          "applies to a resumed run (which otherwise keeps its checkpoint's thresholds)")
     ap.add_argument("--start-phase", type=int, choices=(1, 2, 3, 4), default=None)
-    ap.add_argument("--imitation-iterations", type=int, default=None,
+    ap.add_argument("--imitation-iterations", type=flag_parser(ImitationConfig, "iterations"), default=None,
                     help="DAgger warm-start iterations before PPO (new runs; 0 = pure PPO as in the paper)")
     ap.add_argument("--shield", choices=("on", "off"), default=None,
                     help="the safety filter of trainer/shield.py (default: the config's / the checkpoint's)")
@@ -66,48 +119,80 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     ap.add_argument("--cfd-pool-wind", choices=("openfoam", "service"), default=None,
                     help="with --cfd-pool: fly the pool's OpenFOAM fields (default) or the wind service's fields "
                          "of the same layouts and directions (a control: the pool's layouts without its CFD)")
-    ap.add_argument("--cfd-pool-fraction", type=float, default=None,
+    ap.add_argument("--cfd-pool-fraction", type=flag_parser(RunOptions, "cfd_pool_fraction"), default=None,
                     help="with --cfd-pool: the share of the envs flown in the pool's OpenFOAM fields (default 1: "
                          "all); the others fly random layouts in the wind service's fields beside them")
-    ap.add_argument("--ppo-epochs", type=int, default=None,
+    ap.add_argument("--ppo-epochs", type=flag_parser(PPOConfig, "num_learning_epochs"), default=None,
                     help="PPO epochs over each rollout (default: the config's; benchmarks.train_speed: 2 of 4 "
                          "is 1.5x the samples/s)")
     ap.add_argument("--export", action="store_true", help=f"copy the final checkpoint to {POLICY_PATH}")
     ap.add_argument("--no-progress", action="store_true", help="no tqdm bar (logs only)")
-    return ap.parse_args(argv)
+    ap.add_argument("--check-args", action="store_true",
+                    help="check every flag and input file (layout, checkpoint, CFD pool, run directory) and the "
+                         "config they resolve to, then exit: 0, or 2 with one line naming the flag; nothing "
+                         "starts (scripts/up.sh runs this before it starts the wind server)")
+    return ap
+
+
+def parse_args(argv: list[str] | None, prog: str = PROG) -> argparse.Namespace:
+    return build_parser(prog).parse_args(argv)
+
+
+def plan_run(args: argparse.Namespace) -> TrainPlan:
+    """The parsed command line as a checked ``TrainPlan``; raises ``InputError`` naming the flag."""
+    cfg, run_dir, resume_path = resolve_config(args)
+    opts = RunOptions(iterations=args.iterations, max_minutes=args.max_minutes, wind_endpoint=args.wind_endpoint,
+                      cfd_pool_fraction=args.cfd_pool_fraction, quick=bool(args.quick),
+                      stop_at_phase=args.stop_at_phase, progress=not args.no_progress, export=bool(args.export))
+    return TrainPlan(cfg, run_dir, resume_path, opts)
+
+
+def default_run_dir(args: argparse.Namespace) -> Path:
+    return Path(args.run_dir or ("runs/quick" if args.quick else "runs/train"))
 
 
 def resolve_config(args: argparse.Namespace) -> tuple[TrainConfig, Path, Path | None]:
-    """(config, run_dir, checkpoint to resume or None)."""
-    run_dir = Path(args.run_dir or ("runs/quick" if args.quick else "runs/train"))
+    """(config, run_dir, checkpoint to resume or None), every input checked; raises ``InputError`` naming the
+    flag (or the checkpoint whose config is wrong)."""
+    run_dir = default_run_dir(args)
+    check_run_dir(run_dir, "--run-dir" if args.run_dir else ("--quick" if args.quick else "the default run dir"))
     resume_path: Path | None = None
     if args.resume or args.resume_from:
+        flag = "--resume-from" if args.resume_from else "--resume"
         resume_path = Path(args.resume_from) if args.resume_from else run_dir / LATEST
-        if not resume_path.is_file():
-            raise SystemExit(f"error: --resume: no checkpoint at {resume_path}; train without --resume first")
+        if not resume_path.is_file() and not resume_path.is_dir() and flag == "--resume":
+            raise InputError(f"--resume: no checkpoint at {resume_path}; train without --resume first")
         try:
-            meta = checkpoint_meta(resume_path)
-        except CheckpointError as e:
-            raise SystemExit(f"error: --resume: {e}") from None
-        cfg = TrainConfig.from_json_dict(meta["train_config"])
+            meta = peek_checkpoint(resume_path)
+        except PeekError as e:
+            raise InputError(f"{flag} {e}") from None
+        source = f"{flag} {resume_path}: its train_config"
+        try:
+            cfg = TrainConfig.from_json_dict(meta["train_config"])
+        except (ValueError, TypeError) as e:
+            raise InputError(f"{source}: {e}") from None
     else:
         if (run_dir / LATEST).exists():
-            raise SystemExit(f"error: {run_dir / LATEST} exists; pass --resume to continue it or choose a new "
-                             "--run-dir")
+            raise InputError(f"{run_dir / LATEST} exists; pass --resume to continue it or choose a new --run-dir")
+        source = "--quick" if args.quick else "the default config"
         cfg = quick_config(str(run_dir)) if args.quick else TrainConfig(run_dir=str(run_dir))
-    changes: dict[str, Any] = {"run_dir": str(run_dir)}
-    if args.num_envs is not None:
-        changes["num_envs"] = args.num_envs
-    if args.steps_per_env is not None:
-        changes["num_steps_per_env"] = args.steps_per_env
-    if args.seed is not None:
-        changes["seed"] = args.seed
-    if args.max_iterations is not None:
-        changes["max_iterations"] = args.max_iterations
-    if args.save_every is not None:
-        if args.save_every < 1:
-            raise SystemExit(f"error: --save-every: must be >= 1, got {args.save_every}")
-        changes["save_every"] = args.save_every
+    try:
+        cfg = cfg.replace(**_changes(args, cfg, resume_path))
+    except ValueError as e:
+        if isinstance(e, InputError):
+            raise
+        raise blame(e, args, source) from None
+    check_sim_overrides(cfg, args, source)
+    return cfg, run_dir, resume_path
+
+
+def _changes(args: argparse.Namespace, cfg: TrainConfig, resume_path: Path | None) -> dict[str, Any]:
+    """The config fields the given flags change (values already checked by their flag parsers)."""
+    changes: dict[str, Any] = {"run_dir": str(default_run_dir(args))}
+    for flag_dest, name in (("num_envs", "num_envs"), ("steps_per_env", "num_steps_per_env"), ("seed", "seed"),
+                            ("max_iterations", "max_iterations"), ("save_every", "save_every")):
+        if getattr(args, flag_dest) is not None:
+            changes[name] = getattr(args, flag_dest)
     wind: WindConfig = cfg.wind
     if args.transfer:
         wind = dataclasses.replace(wind, transfer=args.transfer)
@@ -120,67 +205,37 @@ def resolve_config(args: argparse.Namespace) -> tuple[TrainConfig, Path, Path | 
     changes["wind"] = wind
     if args.imitation_iterations is not None:
         changes["imitation"] = dataclasses.replace(cfg.imitation, iterations=args.imitation_iterations)
+    ov = dict(cfg.sim_overrides)
     if args.perception is not None:
-        ov = dict(changes.get("sim_overrides", cfg.sim_overrides))
         ov["perception"] = {**dict(ov.get("perception") or {}), "mode": args.perception}
-        changes["sim_overrides"] = ov
     if args.cfd_pool is not None:
-        ov = {k: v for k, v in changes.get("sim_overrides", cfg.sim_overrides).items() if k != "cfd_pool_file"}
+        ov.pop("cfd_pool_file", None)
         if args.cfd_pool != "off":
             if args.layout is not None:
-                raise SystemExit("error: --cfd-pool draws the layouts from the pool; drop --layout")
-            from sim_server.cfd_pool import CfdPool
-
-            try:
-                pool = CfdPool(args.cfd_pool)
-            except (FileNotFoundError, ValueError) as e:
-                raise SystemExit(f"error: --cfd-pool: {e}") from None
-            ov["cfd_pool_file"] = str(pool.path)
+                raise InputError("--cfd-pool draws the layouts from the pool; drop --layout")
+            ov["cfd_pool_file"] = check_cfd_pool(args.cfd_pool, "--cfd-pool")
         else:
             ov.pop("cfd_pool_env_fraction", None)
-        changes["sim_overrides"] = ov
     if args.cfd_pool_fraction is not None:
-        ov = dict(changes.get("sim_overrides", cfg.sim_overrides))
         if not ov.get("cfd_pool_file"):
-            raise SystemExit("error: --cfd-pool-fraction needs --cfd-pool FILE (or a resumed run with a pool)")
-        if not 0.0 < args.cfd_pool_fraction <= 1.0:
-            raise SystemExit(f"error: --cfd-pool-fraction: must be in (0, 1], got {args.cfd_pool_fraction}")
+            raise InputError("--cfd-pool-fraction needs --cfd-pool FILE (or a resumed run with a pool)")
         ov["cfd_pool_env_fraction"] = float(args.cfd_pool_fraction)
-        changes["sim_overrides"] = ov
+    if args.layout is not None:
+        check_layout(args.layout, "--layout")
+        ov["layout_file"] = str(args.layout)
+    changes["sim_overrides"] = ov
     if args.ppo_epochs is not None:
-        if args.ppo_epochs < 1:
-            raise SystemExit(f"error: --ppo-epochs: must be >= 1, got {args.ppo_epochs}")
         changes["ppo"] = dataclasses.replace(cfg.ppo, num_learning_epochs=args.ppo_epochs)
     if args.overlap_update is not None:
         changes["overlap_update"] = bool(args.overlap_update)
     if args.shield is not None:
         changes["shield"] = dataclasses.replace(cfg.shield, enabled=args.shield == "on")
-    if args.layout is not None:
-        from protocol.layout import LayoutError, load_layout_file
-
-        try:
-            load_layout_file(args.layout)
-        except LayoutError as e:
-            raise SystemExit(f"error: --layout: {e}") from None
-        changes["sim_overrides"] = {**changes.get("sim_overrides", cfg.sim_overrides), "layout_file": str(args.layout)}
+    cur = cfg.curriculum
     if args.phase_iterations is not None:
-        try:
-            sched = tuple(int(v) for v in args.phase_iterations.split(","))
-        except ValueError:
-            raise SystemExit(f"error: --phase-iterations: expected N1,N2,N3, got {args.phase_iterations!r}") from None
-        if len(sched) != 3 or min(sched) < 1:
-            raise SystemExit(f"error: --phase-iterations: need 3 positive counts, got {args.phase_iterations!r}")
-        changes["curriculum"] = dataclasses.replace(changes.get("curriculum", cfg.curriculum),
-                                                    fixed_phase_iterations=sched)
+        cur = dataclasses.replace(cur, fixed_phase_iterations=tuple(args.phase_iterations))
     if args.advance_success is not None:
-        try:
-            thr = tuple(float(v) for v in args.advance_success.split(","))
-        except ValueError:
-            raise SystemExit(f"error: --advance-success: expected A,B,C, got {args.advance_success!r}") from None
-        if len(thr) != 3 or not all(0.0 <= t <= 1.0 for t in thr):
-            raise SystemExit(f"error: --advance-success: need 3 success rates in [0, 1], got {args.advance_success!r}")
-        changes["curriculum"] = dataclasses.replace(changes.get("curriculum", cfg.curriculum), advance_success=thr)
+        cur = dataclasses.replace(cur, advance_success=tuple(args.advance_success))
     if args.start_phase is not None and resume_path is None:
-        changes["curriculum"] = dataclasses.replace(changes.get("curriculum", cfg.curriculum),
-                                                    start_phase=args.start_phase)
-    return cfg.replace(**changes), run_dir, resume_path
+        cur = dataclasses.replace(cur, start_phase=args.start_phase)
+    changes["curriculum"] = cur
+    return changes

@@ -23,12 +23,39 @@ import socket
 import sys
 import threading
 import time
+import zipfile
+from pathlib import Path
 
+from protocol.bounds import number
+from protocol.cli import InputError, OneLineParser, exit_code, report
 from protocol.config import add_cli_args, from_cli
+
+LOG_LEVELS = ("DEBUG", "INFO", "WARNING", "ERROR", "CRITICAL")
+_REPLICA_ID = re.compile(r"^[A-Za-z0-9_-]{0,64}$")
 
 
 def _default_replica_id() -> str:
     return re.sub(r"[^A-Za-z0-9_-]", "-", f"{socket.gethostname()}-{os.getpid()}")[:64]
+
+
+def _replica_id(text: str) -> str:
+    if not _REPLICA_ID.match(text):
+        raise argparse.ArgumentTypeError(f"expected a key chunk of up to 64 letters, digits, '_' or '-' (or '' for "
+                                         f"host-pid), got {text!r}")
+    return text
+
+
+def _check_serve(args: argparse.Namespace) -> None:
+    """What can be checked before torch or a zenoh session start: the surrogate checkpoint's file."""
+    if args.model != "surrogate":
+        return
+    p = Path(args.checkpoint)
+    hint = "train one (python -m wind_server.surrogate.train) or serve --model analytic"
+    if not p.is_file():
+        raise InputError(f"--checkpoint {p}: no surrogate checkpoint there" + (" (a directory)" if p.is_dir() else "")
+                         + f"; {hint}")
+    if not zipfile.is_zipfile(p):
+        raise InputError(f"--checkpoint {p}: not a torch checkpoint (torch.save writes a zip archive); {hint}")
 
 
 def _serve(args: argparse.Namespace) -> int:
@@ -103,29 +130,40 @@ def _health(args: argparse.Namespace) -> int:
         session.close()
 
 
-def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m wind_server", description=__doc__.split("\n\n")[0])
+def build_parser() -> argparse.ArgumentParser:
+    ap = OneLineParser(prog="python -m wind_server", description=__doc__.split("\n\n")[0])
     sub = ap.add_subparsers(dest="cmd", required=True)
     s = sub.add_parser("serve", help="run one wind replica on the zenoh protocol")
     s.add_argument("--model", choices=("surrogate", "analytic", "uniform"), default="surrogate")
     s.add_argument("--checkpoint", default="checkpoints/wind_surrogate.pt")
-    s.add_argument("--replica-id", default="", help="key chunk naming this replica (default host-pid)")
-    s.add_argument("--emulate-ms", type=float, default=None,
+    s.add_argument("--replica-id", default="", type=_replica_id, help="key chunk naming this replica (default host-pid)")
+    s.add_argument("--emulate-ms", type=number("float", ge=0), default=None,
                    help="EMULATION for benchmarks: spend X ms per batch (model name becomes 'emulated')")
     s.add_argument("--emulate-mode", choices=("sleep", "busy"), default="sleep")
-    s.add_argument("--max-batch", type=int, default=64)
-    s.add_argument("--max-slots", type=int, default=512)
-    s.add_argument("--threads", type=int, default=1, help="torch threads")
+    s.add_argument("--max-batch", type=number("int", ge=1), default=64)
+    s.add_argument("--max-slots", type=number("int", ge=1), default=512)
+    s.add_argument("--threads", type=number("int", ge=1), default=1, help="torch threads")
     s.add_argument("--precision", choices=("auto", "fp32", "bf16"), default="auto",
                    help="surrogate arithmetic: auto = bf16 on CPUs with AMX, else fp32")
-    s.add_argument("--log-level", default="WARNING")
+    s.add_argument("--log-level", default="WARNING", type=str.upper, choices=LOG_LEVELS)
     add_cli_args(s)
     h = sub.add_parser("health", help="exit 0 once a replica answers its health query")
-    h.add_argument("--timeout", type=float, default=10.0)
-    h.add_argument("--count", type=int, default=1)
-    h.add_argument("--log-level", default="WARNING")
+    h.add_argument("--timeout", type=number("float", gt=0), default=10.0)
+    h.add_argument("--count", type=number("int", ge=1), default=1)
+    h.add_argument("--log-level", default="WARNING", type=str.upper, choices=LOG_LEVELS)
     add_cli_args(h)
-    args = ap.parse_args(argv)
+    return ap
+
+
+def main(argv: list[str] | None = None) -> int:
+    try:
+        args = build_parser().parse_args(argv)
+        if args.cmd == "serve":
+            _check_serve(args)
+    except SystemExit as e:          # argparse: --help (0) or its one-line error (2)
+        return exit_code(e)
+    except InputError as e:
+        return report(e)
     logging.basicConfig(level=args.log_level.upper(), format="%(asctime)s %(name)s %(levelname)s %(message)s")
     return _serve(args) if args.cmd == "serve" else _health(args)
 

@@ -68,7 +68,7 @@ def test_train_rejects_a_5_m_district_in_one_line(tmp_path: Path, capsys) -> Non
 
     path = tmp_path / "tiny.json"
     path.write_text(json.dumps({"units": "m", "district_size": 5.0, "buildings": [[1, 1, 2, 2]]}))
-    with pytest.raises(SystemExit) as e:      # SystemExit("error: ...") prints that one line, exit status 1
-        main(["--layout", str(path), "--run-dir", str(tmp_path / "run"), "--iterations", "1"])
-    msg = str(e.value.code)
+    # one line "error: ..." on stderr, exit status 2, before anything starts
+    assert main(["--layout", str(path), "--run-dir", str(tmp_path / "run"), "--iterations", "1"]) == 2
+    msg = capsys.readouterr().err.strip()
     assert "\n" not in msg and msg.startswith("error: --layout") and str(path) in msg and "sensible range" in msg

@@ -7,6 +7,7 @@ from pathlib import Path
 
 import pytest
 
+from protocol.cli import InputError
 from trainer.train_cli import parse_args, resolve_config
 
 
@@ -34,9 +35,9 @@ def test_the_flag_reaches_the_config_and_off_drops_it(tmp_path: Path, pool_file:
 
 
 def test_a_missing_pool_or_a_layout_beside_it_is_refused(tmp_path: Path, pool_file: Path) -> None:
-    with pytest.raises(SystemExit, match="wind_server.data.pool"):
+    with pytest.raises(InputError, match="wind_server.data.pool"):
         resolve_config(parse_args(["--run-dir", str(tmp_path / "a"), "--cfd-pool", str(tmp_path / "none.npz")]))
-    with pytest.raises(SystemExit, match="drop --layout"):
+    with pytest.raises(InputError, match="drop --layout"):
         resolve_config(parse_args(["--run-dir", str(tmp_path / "b"), "--cfd-pool", str(pool_file),
                                    "--layout", "data/manhattan/manhattan.json"]))
 
@@ -56,12 +57,13 @@ def test_a_wind_phase_trains_in_the_pool_without_a_wind_server(tmp_path: Path, p
     assert cfg["sim_overrides"]["cfd_pool_file"] == str(pool_file)
 
 
-def test_the_fraction_needs_a_pool_and_reaches_the_config(tmp_path: Path, pool_file: Path) -> None:
-    with pytest.raises(SystemExit, match="needs --cfd-pool"):
+def test_the_fraction_needs_a_pool_and_reaches_the_config(tmp_path: Path, pool_file: Path, capsys) -> None:
+    with pytest.raises(InputError, match="needs --cfd-pool"):
         resolve_config(parse_args(["--run-dir", str(tmp_path / "a"), "--cfd-pool-fraction", "0.5"]))
-    with pytest.raises(SystemExit, match=r"must be in \(0, 1\]"):
+    with pytest.raises(SystemExit) as e:         # the flag's own bounds: one argparse line, exit 2
         resolve_config(parse_args(["--run-dir", str(tmp_path / "b"), "--cfd-pool", str(pool_file),
                                    "--cfd-pool-fraction", "1.5"]))
+    assert e.value.code == 2 and "--cfd-pool-fraction: expected a number in (0, 1]" in capsys.readouterr().err
     cfg, _, _ = resolve_config(parse_args(["--run-dir", str(tmp_path / "c"), "--cfd-pool", str(pool_file),
                                            "--cfd-pool-fraction", "0.25"]))
     assert cfg.sim_overrides["cfd_pool_env_fraction"] == 0.25

@@ -50,8 +50,8 @@ def test_evaluate_and_resume_refuse_it_without_running_it(hostile: tuple[Path, P
     path, marker = hostile
     assert eval_main(["--checkpoint", str(path), "--episodes", "1", "--wind", "none"]) == 2
     assert "refused" in capsys.readouterr().err
-    with pytest.raises(SystemExit, match="refused"):
-        train_main(TINY + ["--resume-from", str(path), "--run-dir", str(path.parent / "run")])
+    assert train_main(TINY + ["--resume-from", str(path), "--run-dir", str(path.parent / "run")]) == 2
+    assert "refused" in capsys.readouterr().err
     assert not marker.exists()
 
 

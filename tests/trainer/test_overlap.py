@@ -111,7 +111,7 @@ def test_overlapped_run_resumes(tmp_path: Path) -> None:
 def test_cli_flags_reach_the_config(tmp_path: Path, capsys) -> None:
     """--perception, --ppo-epochs and --overlap-update land in the saved TrainConfig (and --layout keeps the
     perception override); a resumed checkpoint without them keeps its own settings."""
-    from trainer.train import parse_args, resolve_config
+    from trainer.train_cli import parse_args, resolve_config
 
     cfg, _, _ = resolve_config(parse_args(["--run-dir", str(tmp_path / "a"), "--perception", "camera",
                                            "--ppo-epochs", "2", "--overlap-update",

@@ -37,8 +37,7 @@ def test_resume_continues_iteration_count(trained: Path) -> None:
     assert ck["iter"] == 2 and ck["infos"]["curriculum"]["phase"] == 1
     window_before = len(ck["infos"]["curriculum"]["window"])
     # a second fresh run into the same dir is refused
-    with pytest.raises(SystemExit):
-        train_main(TINY + ["--run-dir", str(run), "--iterations", "1"])
+    assert train_main(TINY + ["--run-dir", str(run), "--iterations", "1"]) == 2
     assert train_main(TINY + ["--run-dir", str(run), "--iterations", "2", "--resume"]) == 0
     meta2 = json.loads((run / "latest.json").read_text())
     assert meta2["iteration"] == 4

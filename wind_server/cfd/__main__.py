@@ -19,13 +19,18 @@ import os
 import signal
 import sys
 import time
+import zipfile
 from concurrent.futures import ProcessPoolExecutor, as_completed
-from dataclasses import replace
+from dataclasses import fields, replace
 from pathlib import Path
+from typing import Any
 
 from tqdm import tqdm
 
-from .config import FIDELITIES, CfdConfig
+from protocol.bounds import flag_parser, number
+from protocol.cli import InputError, OneLineParser, exit_code, report
+
+from .config import CfdConfig
 from .generate import (
     DEFAULT_WORK_ROOT,
     LAYOUT_KINDS,
@@ -46,10 +51,62 @@ def _parse_seeds(text: str) -> list[int]:
         else:
             seeds = [int(v) for v in text.split(",") if v]
     except ValueError:
-        raise argparse.ArgumentTypeError(f"--seeds: expected A:B (half-open) or a comma list, got {text!r}") from None
+        raise argparse.ArgumentTypeError(f"expected A:B (half-open) or a comma list of seeds >= 0, got {text!r}"
+                                         ) from None
     if not seeds:
-        raise argparse.ArgumentTypeError(f"--seeds: {text!r} selects no seed")
+        raise argparse.ArgumentTypeError(f"{text!r} selects no seed; expected A:B with B > A, or a comma list")
+    if min(seeds) < 0:
+        raise argparse.ArgumentTypeError(f"expected seeds >= 0, got {text!r}")
     return seeds
+
+
+def _tag(text: str) -> str:
+    if not text.strip():
+        raise argparse.ArgumentTypeError("expected a non-empty tag (stored in meta_json), got ''")
+    return text
+
+
+# the generator settings every subcommand takes: flag -> CfdConfig field (type, bounds, default, help from there)
+CFD_FLAGS = {"--n": "n", "--speed": "speed_ms", "--steps-scale": "steps_scale", "--fidelity": "fidelity",
+             "--steady-max-iters": "steady_max_iters"}
+
+
+def _check_dir(path: str, flag: str) -> None:
+    p = Path(path)
+    if p.exists() and not p.is_dir():
+        raise InputError(f"{flag} {p}: a file, not a directory; choose a directory (it is made if missing)")
+
+
+def check_inputs(args: argparse.Namespace) -> None:
+    """The files and folders a subcommand names, before OpenFOAM is looked for; raises InputError naming the flag."""
+    if args.cmd == "check":
+        return
+    _check_dir(args.work_dir, "--work-dir")
+    if args.cmd in ("generate", "layout"):
+        _check_dir(args.out, "--out")
+    if args.cmd == "reproduce":
+        for c in args.cases:
+            p = Path(c)
+            if not p.is_file():
+                raise InputError(f"cases: {p}: no such case file" + (" (a directory)" if p.is_dir() else "")
+                                 + "; give case npz files, e.g. data/cfd/openfoam-urans-128/case_0001000.npz")
+            if not zipfile.is_zipfile(p):
+                raise InputError(f"cases: {p}: not an .npz archive; give case npz files written by the generator")
+        if Path(args.results).is_dir():
+            raise InputError(f"--results {args.results}: a directory; give the JSON file to write")
+        if args.save_dir:
+            _check_dir(args.save_dir, "--save-dir")
+    if args.cmd == "layout":
+        from protocol.layout import LayoutError, load_layout_file
+
+        if Path(args.layout).is_dir():
+            raise InputError(f"layout: {args.layout}: a directory, not a layout JSON file")
+        try:
+            load_layout_file(args.layout)
+        except LayoutError as e:
+            raise InputError(f"layout: {e}") from None
+        if args.cases is not None and not [c for c in args.cases.split(",") if c.strip()]:
+            raise InputError(f"--cases {args.cases!r}: expected a comma list of case names")
 
 
 def _cfg(args: argparse.Namespace) -> CfdConfig:
@@ -206,45 +263,55 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
     return 0 if worst <= args.tolerance else 1
 
 
-def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python -m wind_server.cfd", description=__doc__,
-                                formatter_class=argparse.RawDescriptionHelpFormatter)
+def build_parser() -> argparse.ArgumentParser:
+    p = OneLineParser(prog="python -m wind_server.cfd", description=__doc__,
+                      formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = p.add_subparsers(dest="cmd", required=True)
+    defaults = CfdConfig()
+    meta = {f.name: f.metadata for f in fields(CfdConfig)}
 
     def common(sp: argparse.ArgumentParser) -> None:
-        sp.add_argument("--n", type=int, default=128, help="district cells per side (default 128)")
-        sp.add_argument("--speed", type=float, default=5.0, help="inlet speed m/s (default 5)")
-        sp.add_argument("--steps-scale", type=float, default=1.0,
-                        help="factor on iteration counts and simulated times (1.0 for data; < 1 only for tests)")
-        sp.add_argument("--fidelity", choices=FIDELITIES, default="urans",
-                        help="urans: the ground truth (default); steady: stage 1 alone, the cheap low-fidelity label")
-        sp.add_argument("--steady-max-iters", type=int, default=CfdConfig.steady_max_iters,
-                        help="simpleFoam iteration cap (the URANS recipe: 1000; the steady label set: 500)")
+        for flag, name in CFD_FLAGS.items():
+            choices = meta[name]["bounds"].choices
+            kw: dict[str, Any] = {"choices": choices} if choices else {"type": flag_parser(CfdConfig, name)}
+            sp.add_argument(flag, default=getattr(defaults, name),
+                            help=f"{meta[name]['help']} (default {getattr(defaults, name)})", **kw)
         sp.add_argument("--work-dir", default=str(DEFAULT_WORK_ROOT), help="where case folders are built")
         sp.add_argument("--keep-cases", action="store_true", help="keep case folders after extraction")
 
     g = sub.add_parser("generate", help="generate cases for a range of layout seeds")
     g.add_argument("--out", required=True, help="output folder of case_SSSSSSS.npz")
     g.add_argument("--seeds", required=True, type=_parse_seeds, help="A:B (half-open) or a,b,c")
-    g.add_argument("--workers", type=int, default=1, help="parallel cases (one core each)")
-    g.add_argument("--tag", default="gen", help="tag stored in meta_json (default 'gen')")
+    g.add_argument("--workers", type=number("int", ge=1), default=1, help="parallel cases (one core each)")
+    g.add_argument("--tag", default="gen", type=_tag, help="tag stored in meta_json (default 'gen')")
     g.add_argument("--layouts", choices=LAYOUT_KINDS, default="random",
                    help="random: 49-building districts (default); streets: Manhattan-like street grids")
     common(g)
     r = sub.add_parser("reproduce", help="rebuild stored cases and compare the velocity")
     r.add_argument("cases", nargs="+", help="case npz files (e.g. data/cfd/openfoam-urans-128/case_SSSSSSS.npz)")
     r.add_argument("--results", default="results/cfd_reproduction.json")
-    r.add_argument("--tolerance", type=float, default=0.03, help="relative L2 tolerance of the velocity")
+    r.add_argument("--tolerance", type=number("float", gt=0), default=0.03,
+                   help="relative L2 tolerance of the velocity")
     r.add_argument("--save-dir", default=None, help="also save the reproduced npz files here")
     common(r)
     lp = sub.add_parser("layout", help="the named wind cases of a layout file (e.g. the Manhattan grid)")
     lp.add_argument("layout", help="layout JSON with 'validation_cases' {name: {angle_deg, speed_ms}} or 'wind'")
     lp.add_argument("--out", required=True, help="output folder of NAME.npz")
     lp.add_argument("--cases", default=None, help="comma list of case names (default: all)")
-    lp.add_argument("--tag", default="layout", help="tag stored in meta_json (default 'layout')")
+    lp.add_argument("--tag", default="layout", type=_tag, help="tag stored in meta_json (default 'layout')")
     common(lp)
     sub.add_parser("check", help="check that OpenFOAM is installed")
-    args = p.parse_args(argv)
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    try:
+        args = build_parser().parse_args(argv)
+        check_inputs(args)
+    except SystemExit as e:          # argparse: --help (0) or its one-line error (2)
+        return exit_code(e)
+    except InputError as e:
+        return report(e)
     # SIGTERM -> SystemExit, so the running OpenFOAM tool is killed too (run_tool) instead of left orphaned
     signal.signal(signal.SIGTERM, lambda signum, frame: sys.exit(128 + signum))
     try:

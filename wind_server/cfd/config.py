@@ -10,7 +10,8 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass
 from typing import Any
 
-from protocol.layout import DISTRICT_SIZE_M
+from protocol.bounds import check_fields, setting
+from protocol.layout import DEFAULT_GRID_N, DISTRICT_SIZE_M
 
 FIDELITIES = ("urans", "steady")
 
@@ -45,27 +46,30 @@ class CfdConfig:
             low-fidelity label: stage 1 alone, the steady first-order simpleFoam field, ~1/7 of the cost).
     """
 
-    n: int = 128
+    n: int = setting(DEFAULT_GRID_N, ge=4, help="district cells per side")
     district_size_m: float = DISTRICT_SIZE_M
     margin_factor: float = 1.0
     max_ratio: float = 1.08
-    speed_ms: float = 5.0
+    speed_ms: float = setting(5.0, gt=0, help="inlet speed m/s")
     nu_m2s: float = 1.5e-5
     turbulence_intensity: float = 0.10
     mixing_length_m: float = 10.0
     cmu: float = 0.09
     side_threshold: float = 0.02
     steady_chunk_iters: int = 100
-    steady_max_iters: int = 1000
+    steady_max_iters: int = setting(1000, ge=1, help="simpleFoam iteration cap (the URANS recipe: 1000; the steady "
+                                                     "label set: 500)")
     steady_tol: float = 2e-3
     spinup_flowthroughs: float = 2.0
     average_flowthroughs: float = 4.0
     max_co: float = 1.0
     n_correctors: int = 2
-    steps_scale: float = 1.0
+    steps_scale: float = setting(1.0, gt=0, le=10, help="factor on iteration counts and simulated times (1.0 for "
+                                                        "data; < 1 only for tests)")
     write_precision: int = 10
     tool_timeout_s: float = 3600.0
-    fidelity: str = "urans"
+    fidelity: str = setting("urans", choices=FIDELITIES, help="urans: the ground truth; steady: stage 1 alone, "
+                                                               "the cheap low-fidelity label")
 
     def __post_init__(self) -> None:
         if self.n < 4:
@@ -78,6 +82,7 @@ class CfdConfig:
             raise ValueError(f"CfdConfig.fidelity: one of {FIDELITIES}, got {self.fidelity!r}")
         if self.write_precision < 10:
             raise ValueError("CfdConfig.write_precision: needs >= 10 digits for the exact cell-centre mapping")
+        check_fields(self)
 
     @property
     def dx_m(self) -> float:
