@@ -54,11 +54,11 @@ def unroll(model: PaperLSTMPolicy, obs: torch.Tensor, dones: torch.Tensor, h0: t
     return model.mlp(torch.stack(outs))
 
 
-def _state(model: PaperLSTMPolicy, n: int) -> tuple[torch.Tensor, torch.Tensor]:
+def _state(model: PaperLSTMPolicy, n: int, device: torch.device | str = "cpu") -> tuple[torch.Tensor, torch.Tensor]:
     hs = model.get_hidden_state()
     if hs is None:
         size = model.rnn.rnn.hidden_size
-        return torch.zeros(1, n, size), torch.zeros(1, n, size)
+        return torch.zeros(1, n, size, device=device), torch.zeros(1, n, size, device=device)
     return hs[0].detach().clone(), hs[1].detach().clone()
 
 
@@ -78,10 +78,16 @@ def gae_returns(rewards: torch.Tensor, values: torch.Tensor, dones: torch.Tensor
 
 
 class DaggerLearner:
-    """Rollouts with expert labels and the supervised update of rsl-rl PPO's ``actor`` and ``critic``."""
+    """Rollouts with expert labels and the supervised update of rsl-rl PPO's ``actor`` and ``critic``.
+
+    Devices: the networks and the update run on the learner's device (``alg.device``); the simulator, the
+    expert's labels and the per-env flags stay on the CPU, and cross to the device at the step boundary (the
+    observations, rewards and dones the env returns; the action sent back). On the CPU every move is a no-op.
+    Under torchrun (``alg.is_multi_gpu``) the gradients are averaged over the ranks as PPO's are."""
 
     def __init__(self, env: Any, alg: Any, cfg: TrainConfig, seed: int = 0) -> None:
         self.env, self.alg, self.cfg = env, alg, cfg
+        self.device = torch.device(getattr(alg, "device", "cpu"))
         self.icfg = cfg.imitation
         self.expert = PlanningExpert(env, ExpertConfig(cell_m=self.icfg.expert_cell_m))
         self.n = env.num_envs
@@ -111,33 +117,36 @@ class DaggerLearner:
             self._draw(torch.arange(self.n), beta)
             self._fresh = False
         t0 = time.time()
-        h0_a, h0_c = _state(actor, self.n), _state(critic, self.n)
+        dev, env_dev = self.device, getattr(self.env, "device", "cpu")
+        h0_a, h0_c = _state(actor, self.n, dev), _state(critic, self.n, dev)
+        obs = obs.to(dev)
         buf: dict[str, list[torch.Tensor]] = {k: [] for k in ("obs", "label", "done", "reward", "value", "weight")}
         with torch.inference_mode():
             for _ in range(t_len):
-                label = torch.as_tensor(self.expert.actions())
+                label = torch.as_tensor(self.expert.actions()).to(dev)
                 mean = actor(obs)
                 value = critic(obs).reshape(-1)
                 noisy = mean + self.icfg.action_noise * torch.randn_like(mean)
-                act = torch.where(self.expert_flown[:, None], label, noisy)
+                act = torch.where(self.expert_flown.to(dev)[:, None], label, noisy)
                 buf["obs"].append(obs["policy"].clone())
                 buf["label"].append(label)
                 buf["weight"].append(torch.as_tensor(
-                    1.0 + self.icfg.near_weight * np.exp(-self.expert.wall_dist_m / 15.0), dtype=torch.float32))
+                    1.0 + self.icfg.near_weight * np.exp(-self.expert.wall_dist_m / 15.0), dtype=torch.float32,
+                    device=dev))
                 buf["value"].append(value)
-                obs, rew, dones, extras = self.env.step(act)
-                rew = rew.clone()
+                obs, rew, dones_env, extras = self.env.step(act.to(env_dev))
+                obs, rew, dones = obs.to(dev), rew.to(dev).clone(), dones_env.to(dev)
                 if "time_outs" in extras:
-                    rew += gamma * value * extras["time_outs"].float()
+                    rew += gamma * value * extras["time_outs"].to(dev).float()
                 actor.update_normalization(obs)
                 critic.update_normalization(obs)
-                d = dones > 0
-                outcomes.add(dones, extras, mask=~self.expert_flown[d])
+                d = dones_env > 0      # on the CPU, like the per-env flags and the outcomes in ``extras``
+                outcomes.add(dones_env, extras, mask=~self.expert_flown[d])
                 logger.process_env_step(rew, dones, extras, None)
                 actor.reset(dones)
                 critic.reset(dones)
                 self._draw(torch.nonzero(d).reshape(-1), beta)
-                buf["done"].append(d.float())
+                buf["done"].append(d.to(dev).float())
                 buf["reward"].append(rew)
             last_v = critic(obs).reshape(-1)
         collect_s = time.time() - t0
@@ -147,8 +156,10 @@ class DaggerLearner:
         act_loss = val_loss = 0.0
         n_mb = max(1, min(self.icfg.num_mini_batches, self.n))
         params = [p for g in self.optimizer.param_groups for p in g["params"]]
+        multi_gpu = bool(getattr(self.alg, "is_multi_gpu", False))
         for _ in range(self.icfg.num_learning_epochs):
             for idx in torch.randperm(self.n).chunk(n_mb):       # mini-batches of whole env trajectories
+                idx = idx.to(dev)
                 h_a = (h0_a[0][:, idx], h0_a[1][:, idx])
                 h_c = (h0_c[0][:, idx], h0_c[1][:, idx])
                 obs_mb, done_mb = st["obs"][:, idx], st["done"][:, idx]
@@ -159,6 +170,8 @@ class DaggerLearner:
                 loss = la + self.icfg.value_loss_coef * lv
                 self.optimizer.zero_grad()
                 loss.backward()
+                if multi_gpu:            # average the gradients over the ranks, as PPO.update does
+                    self.alg.reduce_parameters()
                 nn.utils.clip_grad_norm_(params, self.cfg.ppo.max_grad_norm)
                 self.optimizer.step()
                 act_loss, val_loss = float(la.detach()), float(lv.detach())

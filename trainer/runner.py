@@ -9,6 +9,13 @@ rsl-rl's own console block goes to ``<run_dir>/train_log.txt`` (the console show
 
 Iteration numbering: ``current_learning_iteration`` is the NEXT iteration to run; a checkpoint written after
 iteration ``i`` stores ``iter = i + 1``, so ``--resume`` continues at ``i + 1`` (no off-by-one re-run).
+
+Devices: the learner (rsl-rl's PPO, the DAgger update, the policy acting in the rollout) runs on ``device``
+(``cpu`` or ``cuda:N``); the simulator's tensors stay on the CPU and cross at ``env.step``. Under torchrun
+(rsl-rl's multi-GPU mode, trainer/distributed.py) rank 0 broadcasts its weights at the start of ``train``, the
+curriculum advances on the episodes of all ranks, a stop on one rank stops all after the same iteration, and
+rank 0 alone saves; the overlapped update is single-process only (its update thread's all-reduces would
+interleave with the main thread's).
 """
 
 from __future__ import annotations
@@ -27,12 +34,12 @@ from rsl_rl.runners import OnPolicyRunner
 from rsl_rl.utils import check_nan
 from tqdm import tqdm
 
+from sim_server.config import TaskConfig
 from trainer.checkpoint import read_checkpoint
+from trainer.checkpoint_peek import LATEST
 from trainer.config import TrainConfig, save_json_atomic
-from trainer.curriculum import Curriculum, PhaseTask
+from trainer.curriculum import Curriculum
 from trainer.outcomes import OutcomeCounter
-
-LATEST = "latest.pt"
 
 
 def snapshot_name(iteration: int) -> str:
@@ -72,18 +79,26 @@ class StopRequested:
 
 
 class CurriculumRunner(OnPolicyRunner):
-    """OnPolicyRunner + curriculum. ``set_task(PhaseTask)`` is forwarded to the env by ``apply_task``."""
+    """OnPolicyRunner + curriculum. ``set_task(TaskConfig)`` is forwarded to the env by ``apply_task``."""
 
     current_learning_iteration: int     # set by OnPolicyRunner (untyped); the NEXT iteration to run
 
     def __init__(self, env: Any, cfg: TrainConfig, run_dir: str | os.PathLike, device: str = "cpu",
-                 apply_task: Callable[[PhaseTask], None] | None = None,
+                 apply_task: Callable[[TaskConfig], None] | None = None,
                  wind_wait_s: Callable[[], float] | None = None, extra_json: dict[str, Any] | None = None) -> None:
         self.train_config = cfg
         self.run_dir = Path(run_dir)
         self.run_dir.mkdir(parents=True, exist_ok=True)
         with open(self.run_dir / "train_log.txt", "a", encoding="utf-8") as f, contextlib.redirect_stdout(f):
             super().__init__(env, cfg.to_rsl(), log_dir=str(self.run_dir), device=device)   # prints the networks
+        from trainer.distributed import RankInfo, RankSync
+
+        self.rank = RankInfo(self.gpu_world_size, self.gpu_global_rank, self.gpu_local_rank)
+        self.sync = RankSync(self.rank, device)
+        if self.rank.distributed and cfg.overlap_update:
+            raise ValueError(f"overlap_update under torchrun (WORLD_SIZE={self.rank.world_size}): the update "
+                             "thread's all-reduces would interleave with the main thread's; pass --no-overlap-update")
+        self._broadcast_done = False
         self.curriculum = Curriculum(cfg.curriculum)
         self.apply_task = apply_task
         self.wind_wait_s = wind_wait_s or (lambda: 0.0)
@@ -219,6 +234,9 @@ class CurriculumRunner(OnPolicyRunner):
         writer = self.logger.writer
         obs = self.env.get_observations().to(self.device)
         self.alg.train_mode()
+        if self.is_distributed and not self._broadcast_done:    # as OnPolicyRunner.learn: rank 0's weights
+            self.alg.broadcast_parameters()
+            self._broadcast_done = True
         start_it = self.current_learning_iteration
         total_it = start_it + num_iterations
         log_path = self.run_dir / "train_log.txt"
@@ -247,7 +265,7 @@ class CurriculumRunner(OnPolicyRunner):
                                     learn_time=learn_s, loss_dict=loss, learning_rate=lr,
                                     action_std=self._acting_alg().get_policy().output_std, rnd_weight=None)
                 o = self.outcomes
-                advanced = self.curriculum.end_iteration(it, o.success, o.episodes)
+                advanced = self.curriculum.end_iteration(it, *self.sync.sum_ints(o.success, o.episodes))
                 m = {"iteration": it, "phase": phase, "lr": lr, "wind_wait_s": wait_s, "collect_s": collect_s,
                      "learn_s": learn_s, "episodes": o.episodes, **o.rates(),
                      "window_success_rate": self.curriculum.success_rate,
@@ -275,19 +293,20 @@ class CurriculumRunner(OnPolicyRunner):
                     f"reward={_nan0(m['mean_reward']):.1f} success={_nan0(m['success_rate']):.2f} "
                     f"window={_nan0(m['window_success_rate']):.2f} wind_wait={wait_s:.2f}s "
                     f"samples/s={m['samples_per_s']:.0f}")
-                if (it + 1) % cfg.save_every == 0:
+                if (it + 1) % cfg.save_every == 0 and self.rank.main:
                     self.save(str(self.run_dir / LATEST))
-                if it + 1 in cfg.snapshot_iterations:
+                if it + 1 in cfg.snapshot_iterations and self.rank.main:
                     self.save(str(self.run_dir / snapshot_name(it + 1)))
-                if stop.flag or (should_stop is not None and should_stop()):
+                if self.sync.any(stop.flag or (should_stop is not None and should_stop())):
                     break
         finally:
             bar.close()
             self.finish_update()
-            if done:
+            if done and self.rank.main:
                 self.save(str(self.run_dir / LATEST))
             if writer is not None:
                 writer.flush()
+        self.sync.barrier()      # (not after an error) the other ranks load this checkpoint next: a phase change
         return done
 
 
