@@ -1,7 +1,7 @@
 """Stuck recovery: a rule on top of the learned pilot that breaks its "local entrapment" (the paper's Fig. 9d).
 
 Why: the shipped policy's remaining failures are time-outs, and most of them are not slow flights but the drone
-stuck for good (docs/TRAINING.md, "Slow or stuck?": with a 600 s limit only 9 of 144 successes took longer than 180 s):
+stuck for good (docs/TRAINING.md, "Where the policy fails": with a 600 s limit only 9 of 144 successes took longer than 180 s):
 hovering in the lee of a building in front of a jet, pressed against a wall, or 20-30 m short of the target.
 This rule sees only what the policy sees (the 87-value observation) and acts only when the drone has stopped
 closing on its target:
@@ -17,7 +17,7 @@ closing on its target:
 
 Settings (``ShieldConfig.escape_*``: window 10 s, 5 m, detours of 8 s, terminal approach within 50 m) were fixed
 before any measurement; the first-side rule was chosen on the surrogate's validation layouts in OpenFOAM wind
-(towards the centre +0.039 success, with the wind +0.035, the terminal approach alone +0.016; docs/TRAINING.md).
+(towards the centre +0.039 success, with the wind +0.035, the terminal approach alone +0.016; docs/PILOTS.md).
 
 The safety filter (trainer/shield.py) filters the result as it filters the policy's commands, so the rule never
 drives into a wall. State per env, shaped ``(num_envs, ...)``; ``clear(env_ids)`` at each episode's end.
