@@ -46,7 +46,7 @@ test-all: setup  ## every test, slow ones included
 # benchmarks, no command of their own); tests/house/test_bench_list.py holds the two lists to the folder. One-off
 # studies (diagnoses, lever studies) live in experiments/ (experiments/README.md) and are not run here.
 BENCHES := transfer sim_speed wind_speed wind_accuracy wind_divergence lstm_kernels train_speed fuzz_server table1 \
-           validation chaos pilots_cfd fig12 wind_learning_curve
+           validation chaos quick_spread cfd_sweep pilots_cfd fig12 wind_learning_curve
 BENCH_HELPERS := results flight pilot_specs fig12_plot validation_plot
 # The pilots `make eval-cfd` flies in OpenFOAM wind (README: "OpenFOAM success (planner's wins)").
 EVAL_CFD_ARGS := --pilot shipped=checkpoints/policy.pt --pilot escape=checkpoints/policy.pt \

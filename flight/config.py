@@ -44,8 +44,13 @@ class EvalConfig:
     feasibility: bool = True
     perception: str | None = None
     workers: int = 1
+    device: str = "cpu"
 
     def __post_init__(self) -> None:
+        from protocol.device import device_problem
+
+        if device_problem(self.device) is not None:
+            raise ValueError(f"EvalConfig.device: {self.device!r}: expected {device_problem(self.device)}")
         for name, allowed in (("wind", WIND_CHOICES), ("wind_precision", PRECISION_CHOICES),
                               ("pilot", PILOT_CHOICES), ("shield", TRISTATE), ("escape", TRISTATE)):
             if getattr(self, name) not in allowed:

@@ -60,6 +60,8 @@ HELPS = {
                   "camera's image (camera, the paper's sensing; ~10x slower); default: what the checkpoint was "
                   "trained with",
     "workers": "simulator worker processes (> 1 only with a local wind: --wind none|uniform or --wind-field)",
+    "device": "where the policy runs (auto, cpu, cuda or cuda:N; the simulator stays on the CPU); cpu gives the "
+              "same figures on every machine, and the 87-value network at these batch sizes is no faster on a GPU",
 }
 CHOICES: dict[str, Iterable[Any]] = {"wind": WIND_CHOICES, "wind_precision": PRECISION_CHOICES, "pilot": PILOT_CHOICES, "shield": TRISTATE,
            "escape": TRISTATE, "perception": PERCEPTION_CHOICES}
@@ -150,6 +152,13 @@ def validate_inputs(args: EvalConfig) -> None:
         raise InputError(f"--max-episode-s: must be a positive number of seconds, got {args.max_episode_s}")
     if args.workers < 1:
         raise InputError(f"--workers: must be >= 1, got {args.workers}")
+    from protocol.device import DeviceError, is_cuda, resolve_device
+
+    if is_cuda(args.device):
+        try:
+            resolve_device(args.device)
+        except DeviceError as e:
+            raise InputError(str(e)) from None
     if args.workers > 1 and args.wind_field is None and args.wind in ("surrogate", "analytic"):
         raise InputError(f"--workers {args.workers}: the {args.wind} wind server reaches one process only; use "
                          "--workers 1, or a local wind (--wind none|uniform, or --wind-field FILE)")

@@ -50,7 +50,7 @@ __all__ = ["EVAL_LAYOUT_SEED0", "EvalConfig", "InputError", "evaluate", "main", 
 def pilot_spec(cfg: EvalConfig) -> PilotSpec:
     """The pilot an evaluation flies: ``--pilot``, its checkpoint, ``--shield`` / ``--escape`` / ``--map-filter``."""
     return PilotSpec(cfg.pilot, checkpoint=cfg.checkpoint, shield=cfg.shield, escape=cfg.escape,
-                     map_keep=int(cfg.map_filter))
+                     map_keep=int(cfg.map_filter), device=cfg.device)
 
 
 def resolve(cfg: EvalConfig) -> EvalConfig:

@@ -39,6 +39,7 @@ class PilotSpec:
     escape_settings: tuple[tuple[str, float], ...] = ()
     map_keep: int = 0
     local_wind: str = "truth"
+    device: str = "cpu"                 # where the network runs (auto, cpu, cuda[:N]); the simulator: the CPU
 
     def __post_init__(self) -> None:
         if self.kind not in PILOT_KINDS:
@@ -50,8 +51,26 @@ class PilotSpec:
             raise ValueError(f"PilotSpec.map_keep: must be >= 0 footprints, got {self.map_keep}")
 
 
-def load_actor(checkpoint: str | Path, obs: Any) -> tuple[PaperLSTMPolicy, TrainConfig]:
-    """The actor of a training checkpoint (its config from the checkpoint's ``infos``), in eval mode. Loaded with
+class OnDevice:
+    """A network pilot on ``device``: the observations go there, the actions come back to the simulator's device
+    (the CPU). Everything else (``reset``'s dones included) is forwarded."""
+
+    def __init__(self, actor: Any, device: str) -> None:
+        self.actor, self.device = actor, device
+
+    def __call__(self, obs: Any, stochastic_output: bool = False) -> Any:
+        return self.actor(obs.to(self.device), stochastic_output=stochastic_output).cpu()
+
+    def reset(self, dones: Any = None) -> None:
+        self.actor.reset(None if dones is None else dones.to(self.device))
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self.actor, name)
+
+
+def load_actor(checkpoint: str | Path, obs: Any, device: str = "cpu") -> tuple[PaperLSTMPolicy | OnDevice, TrainConfig]:
+    """The actor of a training checkpoint (its config from the checkpoint's ``infos``), in eval mode, on
+    ``device`` (``auto`` / ``cuda[:N]``: wrapped in ``OnDevice``; ``cpu``: the plain module). Loaded with
     ``weights_only=True``: a checkpoint can hold tensors and plain containers only, never code to run."""
     from trainer.checkpoint import read_checkpoint
     from trainer.model import PaperLSTMPolicy
@@ -70,7 +89,12 @@ def load_actor(checkpoint: str | Path, obs: Any) -> tuple[PaperLSTMPolicy, Train
     actor = PaperLSTMPolicy(obs, rsl["obs_groups"], "actor", 3, **actor_cfg)
     actor.load_state_dict(ck["actor_state_dict"])
     actor.eval()
-    return actor, cfg
+    from protocol.device import resolve_device
+
+    dev = resolve_device(device)
+    if dev == "cpu":
+        return actor, cfg
+    return OnDevice(actor.to(dev), dev), cfg
 
 
 def trained_perception(checkpoint: str) -> str:
@@ -154,7 +178,7 @@ def make_pilot(spec: PilotSpec, env: Any, plan_fields: Any = None
     if spec.kind == "expert":
         pilot = ExpertPilot(env, plan_fields=plan_fields, local_wind=spec.local_wind)
     else:
-        pilot, cfg = load_actor(spec.checkpoint, env.get_observations())
+        pilot, cfg = load_actor(spec.checkpoint, env.get_observations(), spec.device)
         if spec.kind == "hybrid":
             from trainer.hybrid import HybridPilot
 

@@ -137,7 +137,7 @@ class CurriculumRunner(OnPolicyRunner):
              map_location: str | None = None) -> dict:
         """rsl-rl's ``OnPolicyRunner.load`` with ``torch.load(weights_only=True)`` (trainer/checkpoint.py)."""
         self.finish_update()
-        loaded = read_checkpoint(path, map_location)
+        loaded = read_checkpoint(path, map_location or self.device)   # a GPU run's checkpoint loads anywhere
         if self.alg.load(loaded, load_cfg, strict):
             self.current_learning_iteration = int(loaded["iter"])
         infos = loaded.get("infos") or {}

@@ -145,17 +145,34 @@ def header(cfg: TrainConfig, run_dir: Path, resume_path: Path | None, opts: RunO
 def run(plan: TrainPlan) -> int:
     """Train as the checked ``plan`` says (``trainer.train_cli.plan_run``); returns the exit status."""
     cfg, run_dir, resume_path, opts = plan.cfg, plan.run_dir, plan.resume_path, plan.options
+    from protocol.device import DeviceError
+    from trainer.distributed import RankInfo, rank_device, rank_endpoint, rank_run_dir, rank_seed
+
+    try:
+        rank = RankInfo.from_env()
+        device = rank_device(opts.device, rank)
+        endpoint = rank_endpoint(opts.wind_endpoint, rank)
+    except (DeviceError, ValueError) as e:
+        return report(e)
     import torch
 
     from trainer.checkpoint import checkpoint_meta, truncate_metrics
+    from trainer.placement import describe_sim_workers, sim_workers_for
     from trainer.runner import CurriculumRunner, StopRequested
 
+    if rank.distributed:       # each rank its own layouts; rank 0 keeps the run's seed (and alone saves it)
+        cfg = cfg.replace(seed=rank_seed(cfg.seed, rank))
+    log_dir = rank_run_dir(run_dir, rank)
     torch.set_num_threads(cfg.torch_threads)
     torch.manual_seed(cfg.seed)
-    run_dir.mkdir(parents=True, exist_ok=True)
-    save_json_atomic(run_dir / "train_config.json", cfg.to_json_dict())
+    log_dir.mkdir(parents=True, exist_ok=True)
+    if rank.main:
+        save_json_atomic(run_dir / "train_config.json", cfg.to_json_dict())
     print(header(cfg, run_dir, resume_path, opts), flush=True)
-    if resume_path is not None:      # iterations after the checkpoint run again: their old metrics lines go
+    print(f"  learner: {device}" + (f" (rank {rank.rank} of {rank.world_size}, wind server {endpoint})"
+                                     if rank.distributed else "") + "; "
+          + describe_sim_workers(opts.sim_workers, cfg.num_envs, cfg.torch_threads), flush=True)
+    if resume_path is not None and rank.main:   # iterations after the checkpoint run again: their old metrics go
         dropped = truncate_metrics(run_dir / "metrics.jsonl", int(checkpoint_meta(resume_path)["iteration"]))
         if dropped:
             print(f"resume: dropped {dropped} metrics line(s) after the checkpoint's iteration (they run again)")
@@ -190,17 +207,20 @@ def run(plan: TrainPlan) -> int:
                     sim_wind = "cfd_pool"     # OpenFOAM fields from the pool file (all envs: no wind server)
                 if phase_needs_wind(phase) and (sim_wind != "cfd_pool" or pool_frac < 1.0):
                     if link is None:
-                        link = WindLink(cfg.wind.model, opts.wind_endpoint, cfg.wind.start_server,
-                                        log_path=str(run_dir / "wind_server.log"),
+                        link = WindLink(cfg.wind.model, endpoint, cfg.wind.start_server,
+                                        log_path=str(log_dir / "wind_server.log"),
                                         start_timeout_s=cfg.wind.server_start_timeout_s,
                                         request_timeout_s=cfg.wind.request_timeout_s,
                                         precision=cfg.wind.precision, outage_s=cfg.wind.outage_s).open()
-                        print(f"wind: {cfg.wind.model} at {opts.wind_endpoint} "
+                        print(f"wind: {cfg.wind.model} at {endpoint} "
                               f"({'started here' if link.started_server else 'already running'}), "
                               f"transfer {cfg.wind.transfer}")
                     wind_src = link.source(prefetch=cfg.wind.transfer == "prefetch")
+                workers = sim_workers_for(opts.sim_workers, num_envs=cfg.num_envs, learner_threads=cfg.torch_threads,
+                                          wind=phase_needs_wind(phase) or bool(cfg.sim_overrides.get("layout_file")))
                 sim_cfg = make_sim_config(cfg.num_envs, cfg.seed + done_its, task_for_phase(phase, 0, cfg.curriculum),
-                                          wind_source=sim_wind, overrides=cfg.sim_overrides)
+                                          wind_source=sim_wind, overrides=cfg.sim_overrides,
+                                          **({"workers": workers} if workers > 1 else {}))
                 env = make_env(sim_cfg, wind=wind_src, shield=cfg.shield)
                 try:
                     def apply_task(t: TaskConfig, e: DistrictVecEnv | ShieldedEnv = env) -> None:
@@ -209,11 +229,12 @@ def run(plan: TrainPlan) -> int:
                     def wind_wait_s(s: Any = wind_src) -> float:
                         return float(getattr(s, "wait_s_total", 0.0)) if s else 0.0
 
-                    runner = CurriculumRunner(env, cfg, run_dir, apply_task=apply_task, wind_wait_s=wind_wait_s,
+                    runner = CurriculumRunner(env, cfg, log_dir, device=device, apply_task=apply_task,
+                                              wind_wait_s=wind_wait_s,
                                               extra_json={"sim_config": json.loads(sim_cfg.to_json())})
                     if ckpt is not None:
                         runner.load(str(ckpt))
-                    elif opts.quick and not (run_dir / INITIAL).exists():
+                    elif opts.quick and rank.main and not (run_dir / INITIAL).exists():
                         runner.save(str(run_dir / INITIAL))    # the untrained policy, for the before/after check
                     start_phase = runner.curriculum.phase
 
@@ -249,7 +270,7 @@ def run(plan: TrainPlan) -> int:
         finally:
             if link is not None:
                 link.close()
-    if (run_dir / LATEST).exists():
+    if rank.main and (run_dir / LATEST).exists():
         meta = checkpoint_meta(run_dir / LATEST)
         print(_json_safe({"run_dir": str(run_dir), "iteration": meta["iteration"],
                           "phase": meta["curriculum"]["phase"], "wall_s": round(time.monotonic() - t_start, 1),

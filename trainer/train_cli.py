@@ -18,6 +18,7 @@ from typing import Any
 from protocol.bounds import flag_parser, setting
 from protocol.cli import InputError, OneLineParser
 from protocol.config import DEFAULT_ENDPOINT, ENDPOINT_EXPECTED, endpoint_problem
+from protocol.device import DEVICE_EXPECTED, DeviceError, device_problem, is_cuda, resolve_device
 from trainer.checkpoint_peek import LATEST, PeekError, peek_checkpoint
 from trainer.config import (
     TRANSFERS,
@@ -29,6 +30,7 @@ from trainer.config import (
     WindConfig,
     quick_config,
 )
+from trainer.placement import SIM_WORKERS_EXPECTED, sim_workers_problem
 from trainer.train_checks import blame, check_cfd_pool, check_layout, check_run_dir, check_sim_overrides
 
 POLICY_PATH = "checkpoints/policy.pt"
@@ -51,6 +53,13 @@ class RunOptions:
     stop_at_phase: int | None = setting(None, ge=2, le=4, help="stop cleanly once the curriculum reaches it")
     progress: bool = True                # the tqdm bar
     export: bool = False                 # copy the final checkpoint to POLICY_PATH
+    device: str = setting("auto", check=device_problem, expect=DEVICE_EXPECTED,
+                          help="where the learner runs (rsl-rl's PPO, the DAgger update, the policy in the "
+                               "rollout): auto = the first GPU torch sees, else the CPU; the simulator stays on "
+                               "the CPU")
+    sim_workers: str = setting("auto", check=sim_workers_problem, expect=SIM_WORKERS_EXPECTED,
+                               help="simulator processes in the still-air phase: auto = from the cores left beside "
+                                    "the learner (trainer/placement.py; 1 on 2 cores), or N")
 
 
 @dataclass(frozen=True)
@@ -127,6 +136,12 @@ def build_parser(prog: str = PROG) -> argparse.ArgumentParser:
                          "is 1.5x the samples/s)")
     ap.add_argument("--export", action="store_true", help=f"copy the final checkpoint to {POLICY_PATH}")
     ap.add_argument("--no-progress", action="store_true", help="no tqdm bar (logs only)")
+    ap.add_argument("--device", default="auto", type=flag_parser(RunOptions, "device"), metavar="auto|cpu|cuda[:N]",
+                    help="where the learner runs: auto = the first GPU torch sees, else the CPU (default auto); "
+                         "the simulator stays on the CPU; under torchrun each rank takes cuda:LOCAL_RANK")
+    ap.add_argument("--sim-workers", default="auto", type=flag_parser(RunOptions, "sim_workers"),
+                    metavar="auto|N", help="simulator worker processes in the still-air phase (default auto: from "
+                                           "the cores left beside the learner, 1 on 2 cores; trainer/placement.py)")
     ap.add_argument("--check-args", action="store_true",
                     help="check every flag and input file (layout, checkpoint, CFD pool, run directory) and the "
                          "config they resolve to, then exit: 0, or 2 with one line naming the flag; nothing "
@@ -141,9 +156,15 @@ def parse_args(argv: list[str] | None, prog: str = PROG) -> argparse.Namespace:
 def plan_run(args: argparse.Namespace) -> TrainPlan:
     """The parsed command line as a checked ``TrainPlan``; raises ``InputError`` naming the flag."""
     cfg, run_dir, resume_path = resolve_config(args)
+    if is_cuda(args.device):             # refuse a GPU that is not there now; auto / cpu resolve in run()
+        try:
+            resolve_device(args.device)
+        except DeviceError as e:
+            raise InputError(str(e)) from None
     opts = RunOptions(iterations=args.iterations, max_minutes=args.max_minutes, wind_endpoint=args.wind_endpoint,
                       cfd_pool_fraction=args.cfd_pool_fraction, quick=bool(args.quick),
-                      stop_at_phase=args.stop_at_phase, progress=not args.no_progress, export=bool(args.export))
+                      stop_at_phase=args.stop_at_phase, progress=not args.no_progress, export=bool(args.export),
+                      device=args.device, sim_workers=str(args.sim_workers).strip().lower())
     return TrainPlan(cfg, run_dir, resume_path, opts)
 
 

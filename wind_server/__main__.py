@@ -29,6 +29,7 @@ from pathlib import Path
 from protocol.bounds import number
 from protocol.cli import InputError, OneLineParser, exit_code, report
 from protocol.config import add_cli_args, from_cli
+from protocol.device import DeviceError, add_device_arg, is_cuda, resolve_device
 
 LOG_LEVELS = ("DEBUG", "INFO", "WARNING", "ERROR", "CRITICAL")
 _REPLICA_ID = re.compile(r"^[A-Za-z0-9_-]{0,64}$")
@@ -49,6 +50,11 @@ def _check_serve(args: argparse.Namespace) -> None:
     """What can be checked before torch or a zenoh session start: the surrogate checkpoint's file."""
     if args.model != "surrogate":
         return
+    if is_cuda(args.device):         # a GPU that is not there: refused before the checkpoint or zenoh
+        try:
+            resolve_device(args.device)
+        except DeviceError as e:
+            raise InputError(str(e)) from None
     p = Path(args.checkpoint)
     hint = "train one (python -m wind_server.surrogate.train) or serve --model analytic"
     if not p.is_file():
@@ -68,7 +74,8 @@ def _serve(args: argparse.Namespace) -> int:
         torch.set_num_threads(max(1, int(args.threads)))
     zcfg = from_cli(args, role="server")
     try:
-        backend = make_backend(args.model, args.checkpoint, args.emulate_ms, args.emulate_mode, args.precision)
+        backend = make_backend(args.model, args.checkpoint, args.emulate_ms, args.emulate_mode, args.precision,
+                               args.device)
     except (BackendUnavailable, ValueError) as e:
         print(f"wind_server serve: {e}", file=sys.stderr)
         return 2
@@ -86,7 +93,8 @@ def _serve(args: argparse.Namespace) -> int:
         service = WindService(session, backend, cfg)
         try:
             print(json.dumps({"event": "ready", "replica_id": cfg.replica_id, "model": backend.name,
-                              "precision": getattr(backend, "precision", None), "emulate_ms": args.emulate_ms, "zenoh": dataclasses.asdict(zcfg),
+                              "precision": getattr(backend, "precision", None),
+                              "device": getattr(backend, "device", "cpu"), "emulate_ms": args.emulate_ms, "zenoh": dataclasses.asdict(zcfg),
                               "service": dataclasses.asdict(cfg)}), flush=True)
             while not stop.wait(0.2):
                 if not service.solver.alive:
@@ -146,6 +154,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--precision", choices=("auto", "fp32", "bf16"), default="auto",
                    help="surrogate arithmetic: auto = bf16 on CPUs with AMX, else fp32")
     s.add_argument("--log-level", default="WARNING", type=str.upper, choices=LOG_LEVELS)
+    add_device_arg(s, default="cpu", what="the surrogate (--model surrogate)")
     add_cli_args(s)
     h = sub.add_parser("health", help="exit 0 once a replica answers its health query")
     h.add_argument("--timeout", type=number("float", gt=0), default=10.0)

@@ -91,7 +91,7 @@ class SurrogateBackend:
 
     name = "surrogate"
 
-    def __init__(self, checkpoint: str | Path, precision: str = "auto") -> None:
+    def __init__(self, checkpoint: str | Path, precision: str = "auto", device: str = "cpu") -> None:
         try:
             mod = importlib.import_module("wind_server.surrogate.inference")
             surrogate_cls = mod.Surrogate
@@ -102,10 +102,11 @@ class SurrogateBackend:
             raise BackendUnavailable(f"surrogate checkpoint {checkpoint} not found; train it "
                                      "(python -m wind_server.surrogate.train) or pass --checkpoint PATH")
         try:
-            self._model = surrogate_cls.load(str(checkpoint), precision=precision)
-        except ValueError as e:
+            self._model = surrogate_cls.load(str(checkpoint), precision=precision, device=device)
+        except ValueError as e:      # a DeviceError (no such GPU) is a ValueError too
             raise BackendUnavailable(f"surrogate checkpoint {checkpoint}: {e}") from None
         self.precision: str = self._model.precision     # resolved: "fp32" | "bf16"
+        self.device: str = self._model.device           # resolved: "cpu" | "cuda:N"
 
     def supports_n(self, n: int) -> bool:
         return n == DEFAULT_GRID_N
@@ -152,15 +153,16 @@ def emulate(ms: float, mode: str = "sleep", t0: float | None = None) -> None:
 
 
 def make_backend(model: str, checkpoint: str | Path = "checkpoints/wind_surrogate.pt",
-                 emulate_ms: float | None = None, emulate_mode: str = "sleep", precision: str = "auto") -> Backend:
+                 emulate_ms: float | None = None, emulate_mode: str = "sleep", precision: str = "auto",
+                 device: str = "cpu") -> Backend:
     """The backend for ``--model`` (wrapped in ``EmulatedBackend`` when ``emulate_ms`` is given); ``precision``
-    is the surrogate's (``wind_server.surrogate.inference.resolve_precision``)."""
+    and ``device`` are the surrogate's (``wind_server.surrogate.inference.Surrogate``)."""
     if model == "uniform":
         inner: Backend = UniformBackend()
     elif model == "analytic":
         inner = AnalyticBackend()
     elif model == "surrogate":
-        inner = SurrogateBackend(checkpoint, precision)
+        inner = SurrogateBackend(checkpoint, precision, device)
     else:
         raise ValueError(f"model {model!r} unknown; use one of {MODELS}")
     return EmulatedBackend(emulate_ms, emulate_mode, inner) if emulate_ms is not None else inner

@@ -84,6 +84,12 @@ def _files(tmp: Path) -> dict[str, str]:
                                          "npz": "case.npz", "under_file": "notes.txt/run"}.items()}
 
 
+def _gpu_here() -> bool:
+    import torch
+
+    return bool(torch.cuda.is_available())
+
+
 def _check(flag: str, value: str, rc: int, err: str) -> None:
     lines = err.strip().splitlines()
     assert rc == 2, (flag, value, rc, err)
@@ -164,8 +170,9 @@ def test_every_wind_server_flag_refuses_a_bad_value(tmp_path: Path, capsys, monk
              "--zenoh-connect": ["nonsense", "tcp/127.0.0.1:70000"]}
     subs = next(a for a in ws.build_parser()._actions if isinstance(a, argparse._SubParsersAction)).choices
     n = 0
+    devices = ["gpu", "cuda:x", "cuda:-1"] + ([] if _gpu_here() else ["cuda"])
     for cmd, extra in (("serve", {"--checkpoint": [f["missing"], f["dir"], f["text"]], "--replica-id": ["a/b"],
-                                  **zenoh}), ("health", zenoh)):
+                                  "--device": devices, **zenoh}), ("health", zenoh)):
         for flag, value in walk(subs[cmd], extra):
             rc, err = _run_in_process(ws.main, [cmd, flag, value], capsys)
             _check(flag, value, rc, err)
@@ -188,7 +195,8 @@ def test_every_cfd_flag_refuses_a_bad_value(tmp_path: Path, capsys, monkeypatch)
     out = str(tmp_path / "out")
     dirs = {"--work-dir": [f["text"]], "--out": [f["text"]]}
     base = {"generate": ["--out", out, "--seeds", "2000:2001"], "reproduce": [f["npz"]], "layout": [LAYOUT, "--out", out]}
-    extra = {"generate": {**dirs, "--seeds": ["a", "5:3", "1:x"], "--tag": [""]},
+    extra = {"generate": {**dirs, "--seeds": ["a", "5:3", "1:x"], "--tag": [""], "--slurm-partition": ["a b", "p;q"],
+                          "--submitit-dir": [f["text"]]},
              "reproduce": {"--work-dir": [f["text"]], "cases": [f["missing"], f["text"], f["dir"]],
                            "--results": [f["dir"]], "--save-dir": [f["text"]]},
              "layout": {**dirs, "layout": [f["missing"], f["text"], f["bad_json"], f["dir"]], "--cases": [","],

@@ -31,7 +31,9 @@ def test_same_flags_defaults_and_choices_as_before() -> None:
     missing = sorted(set(BEFORE) - set(now))
     assert not missing, f"flags lost: {missing}"
     assert {f: now[f] for f in BEFORE} == BEFORE
-    assert set(now) - set(BEFORE) <= {"--no-stochastic"}      # a bool field also gets its --no- form
+    # a bool field also gets its --no- form; --device came later (where the policy runs, default the CPU)
+    assert set(now) - set(BEFORE) <= {"--no-stochastic", "--device"}
+    assert now["--device"] == ("cpu", None)
 
 
 def test_the_parsed_config_is_the_dataclass() -> None:

@@ -12,15 +12,13 @@ Exit status: 0 on success, 1 when any case failed, 2 on bad arguments or a missi
 from __future__ import annotations
 
 import argparse
-import contextlib
 import json
-import multiprocessing
 import os
+import re
 import signal
 import sys
 import time
 import zipfile
-from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import fields, replace
 from pathlib import Path
 from typing import Any
@@ -37,10 +35,10 @@ from .generate import (
     SHARED_SEEDS,
     case_name,
     generate_layout_case,
-    generate_one,
     reproduce,
 )
 from .runner import CfdError, OpenFoamMissingError, check_openfoam
+from .sweep import EXECUTORS, SWEEP_LOG, CaseJob, SweepConfig, run_sweep
 
 
 def _parse_seeds(text: str) -> list[int]:
@@ -58,6 +56,13 @@ def _parse_seeds(text: str) -> list[int]:
     if min(seeds) < 0:
         raise argparse.ArgumentTypeError(f"expected seeds >= 0, got {text!r}")
     return seeds
+
+
+def _partition(text: str) -> str:
+    if not re.fullmatch(r"[A-Za-z0-9_.,-]*", text):
+        raise argparse.ArgumentTypeError(f"expected a Slurm partition name (letters, digits, '_', '-', '.', ','), "
+                                         f"got {text!r}")
+    return text
 
 
 def _tag(text: str) -> str:
@@ -84,6 +89,8 @@ def check_inputs(args: argparse.Namespace) -> None:
     _check_dir(args.work_dir, "--work-dir")
     if args.cmd in ("generate", "layout"):
         _check_dir(args.out, "--out")
+    if args.cmd == "generate" and args.submitit_dir:
+        _check_dir(args.submitit_dir, "--submitit-dir")
     if args.cmd == "reproduce":
         for c in args.cases:
             p = Path(c)
@@ -152,45 +159,18 @@ def cmd_generate(args: argparse.Namespace) -> int:
         bar.update(1)
         tqdm.write(f"{time.strftime('%H:%M:%S')} FAILED seed {seed}: {e}")
 
+    sweep = SweepConfig(executor=args.executor, workers=args.workers, slurm_partition=args.slurm_partition,
+                        slurm_time_min=args.slurm_time_min, slurm_parallelism=args.slurm_parallelism,
+                        log_dir=args.submitit_dir or "")
+    job = CaseJob(out, cfg, work, args.tag, args.keep_cases, args.layouts)
     try:
-        if args.workers <= 1:
-            for s in todo:
-                try:
-                    report(generate_one(s, out, cfg, work, args.tag, args.keep_cases, args.layouts))
-                except OpenFoamMissingError:
-                    raise
-                except (CfdError, RuntimeError, ValueError) as e:
-                    fail(s, e)
-        else:
-            # each worker leads its own process group (its OpenFOAM tools join it), so stopping is one killpg each
-            pool = ProcessPoolExecutor(max_workers=args.workers, initializer=os.setpgrp)
-            try:
-                futs = {pool.submit(generate_one, s, out, cfg, work, args.tag, args.keep_cases, args.layouts): s
-                        for s in todo}
-                for f in as_completed(futs):
-                    try:
-                        report(f.result())
-                    except (CfdError, RuntimeError, ValueError) as e:
-                        if isinstance(e, OpenFoamMissingError):
-                            raise
-                        fail(futs[f], e)
-            except BaseException:
-                # SIGTERM / Ctrl-C / a missing install: drop the queued cases and stop the running ones with
-                # their OpenFOAM tools, instead of working through the queue (a worker treats SIGTERM as an error
-                # of one case and goes on); an unfinished case leaves no npz (atomic writes)
-                pool.shutdown(wait=False, cancel_futures=True)
-                for proc in multiprocessing.active_children():
-                    if proc.pid is None:
-                        continue
-                    with contextlib.suppress(ProcessLookupError, PermissionError):
-                        os.killpg(proc.pid, signal.SIGKILL)
-                raise
-            pool.shutdown()
+        run_sweep(todo, job, sweep, report, fail)
     finally:
         bar.close()
     n_ok = len(args.seeds) - len(failures)
     print(json.dumps({"cases": len(args.seeds), "present": n_ok, "generated_now": n_ok - done_before,
-                      "failed": len(failures), "out": str(out)}))
+                      "failed": len(failures), "out": str(out), "executor": args.executor,
+                      "log": str(out / SWEEP_LOG)}))
     if failures:
         print(f"{len(failures)} case(s) failed; their folders are kept under {work}:", file=sys.stderr)
         for msg in failures:
@@ -282,7 +262,18 @@ def build_parser() -> argparse.ArgumentParser:
     g = sub.add_parser("generate", help="generate cases for a range of layout seeds")
     g.add_argument("--out", required=True, help="output folder of case_SSSSSSS.npz")
     g.add_argument("--seeds", required=True, type=_parse_seeds, help="A:B (half-open) or a,b,c")
-    g.add_argument("--workers", type=number("int", ge=1), default=1, help="parallel cases (one core each)")
+    g.add_argument("--workers", type=number("int", ge=1), default=1,
+                   help="--executor local: parallel cases on this machine (one core each)")
+    g.add_argument("--executor", choices=EXECUTORS, default="local",
+                   help="local: this machine (--workers); slurm: a Slurm array through submitit, one case a task; "
+                        "submitit-local: the same submitit path on this machine (a dry run; wind_server/cfd/sweep.py)")
+    g.add_argument("--slurm-partition", type=_partition, default="", help="--executor slurm: the partition "
+                                                                          "(default: the cluster's)")
+    g.add_argument("--slurm-time-min", type=number("int", ge=1), default=60,
+                   help="--executor slurm: the time limit of one case's task, minutes")
+    g.add_argument("--slurm-parallelism", type=number("int", ge=1), default=64,
+                   help="--executor slurm: array tasks running at once")
+    g.add_argument("--submitit-dir", default=None, help="submitit's job folders and logs (default <out>/submitit)")
     g.add_argument("--tag", default="gen", type=_tag, help="tag stored in meta_json (default 'gen')")
     g.add_argument("--layouts", choices=LAYOUT_KINDS, default="random",
                    help="random: 49-building districts (default); streets: Manhattan-like street grids")

@@ -66,15 +66,18 @@ def urans_head_only(net: SurrogateNet) -> SurrogateNet:
 
 
 class Surrogate:
-    """A loaded surrogate network (CPU, inference mode). ``last_model_ms``: model time of the last predict().
+    """A loaded surrogate network (inference mode, on ``device``: the CPU by default). ``last_model_ms``: model time of the last predict().
 
     ``precision`` (:func:`resolve_precision`): ``"bf16"`` runs the network under CPU autocast (convolutions in
     bfloat16, normalisations in float32; inputs and outputs float32), ``"fp32"`` in float32 throughout. The
     resolved choice is ``self.precision``."""
 
     def __init__(self, net: SurrogateNet, n: int = GRID_N, source: str = "", freeze: bool = True,
-                 precision: str = "auto") -> None:
-        self.net = net.eval().to(memory_format=torch.channels_last)  # type: ignore[call-overload]  # torch stubs omit memory_format
+                 precision: str = "auto", device: str = "cpu") -> None:
+        from protocol.device import resolve_device
+
+        self.device = resolve_device(device)     # cpu | cuda:N (auto: a GPU when torch sees one)
+        self.net = net.eval().to(self.device, memory_format=torch.channels_last)  # type: ignore[call-overload]  # torch stubs omit memory_format
         self.n = n
         self.source = source
         self.precision = resolve_precision(precision)
@@ -82,7 +85,8 @@ class Surrogate:
         self._run = self.net
         if freeze:   # a frozen TorchScript trace: ~10-20 % faster at batch 1 on one CPU thread (measured), same output
             c = self.net.in_mean.shape[0]
-            ex = (torch.zeros(1, c, n, n).contiguous(memory_format=torch.channels_last), torch.ones(1, 1, n, n))
+            ex = (torch.zeros(1, c, n, n, device=self.device).contiguous(memory_format=torch.channels_last),
+                  torch.ones(1, 1, n, n, device=self.device))
             with torch.inference_mode(), warnings.catch_warnings(), self._autocast():
                 warnings.filterwarnings("ignore", category=torch.jit.TracerWarning)   # the label-encoding branch
                 # traced under autocast, the trace holds the casts: it runs in bf16 without an autocast context
@@ -92,13 +96,15 @@ class Surrogate:
             self._traced = False
 
     def _autocast(self) -> torch.autocast:
-        return torch.autocast("cpu", dtype=torch.bfloat16, enabled=self.precision == "bf16", cache_enabled=False)
+        return torch.autocast(self.device.split(":")[0], dtype=torch.bfloat16, enabled=self.precision == "bf16",
+                              cache_enabled=False)
 
     @staticmethod
     def load(path: str | Path = DEFAULT_CHECKPOINT, threads: int | None = None,
-             precision: str = "auto") -> "Surrogate":
+             precision: str = "auto", device: str = "cpu") -> "Surrogate":
         """Load a checkpoint written by ``wind_server.surrogate.train`` (``torch.load(weights_only=True)``).
-        ``threads`` sets ``torch.set_num_threads`` when given; ``precision``: see :class:`Surrogate`."""
+        ``threads`` sets ``torch.set_num_threads`` when given; ``precision``, ``device``: see :class:`Surrogate`
+        (the inputs are prepared on the CPU and cross to ``device`` for the network only)."""
         resolve_precision(precision)   # a bad value fails before the file is read
         path = Path(path)
         if not path.is_file():
@@ -119,7 +125,7 @@ class Surrogate:
             raise ValueError(f"{path}: channels {list(channels)} differ from its model_config's {list(cfg.channels)}")
         net = SurrogateNet(cfg)
         net.load_state_dict(blob["state_dict"])
-        return Surrogate(urans_head_only(net), source=str(path), precision=precision)
+        return Surrogate(urans_head_only(net), source=str(path), precision=precision, device=device)
 
     def frames(self, winds: Sequence[WindCondition]) -> list[int]:
         """Per case the symmetry into the network's frame: the canonical one (wind in [0, 45] deg) for a model
@@ -168,12 +174,13 @@ class Surrogate:
         """(B, 3, N, N) u_x/U_in, u_y/U_in, p/U_in^2 for prepared inputs; sets ``last_model_ms``."""
         t0 = time.perf_counter()
         with torch.inference_mode():
+            x, air = x.to(self.device), air.to(self.device)
             if self._traced:
                 out = self._run(x.contiguous(memory_format=torch.channels_last), air)
             else:
                 with self._autocast():
                     out = self._run(x.contiguous(memory_format=torch.channels_last), air)
-            out = out.float().numpy()
+            out = out.float().cpu().numpy()
         self.last_model_ms = (time.perf_counter() - t0) * 1e3
         return np.ascontiguousarray(out)
 

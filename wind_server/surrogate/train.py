@@ -25,12 +25,14 @@ import numpy as np
 import torch
 
 from protocol.dataclass_cli import add_dataclass_args, dataclass_from_args
+from protocol.device import DeviceError, add_device_arg, resolve_device
 from wind_server.data.cases import Case
 from wind_server.data.dataset import build_tensors
 from wind_server.data.splits import SplitConfig, make_split, save_split
 from wind_server.data.store import case_id, load_all_cases, load_store
 from wind_server.surrogate.losses import LOSSES, STRONG_WEIGHT, STRONG_ZONE_U, loss_fn, rel_l2_velocity
 from wind_server.surrogate.model import ModelConfig, SurrogateNet, count_parameters
+from wind_server.surrogate.recipe import RECIPES, recipe_for, scale_recipe
 from wind_server.surrogate.start import TRAIN_ONLY, load_init, normalisation_heads, trainable_parameters
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -68,9 +70,11 @@ def evaluate(net: SurrogateNet, x: torch.Tensor, y: torch.Tensor, air: torch.Ten
     """(M,) per-sample velocity relative L2 over air cells."""
     net.eval()
     out = []
+    dev = next(net.parameters()).device       # the data stay on the CPU; each batch crosses to the net's device
     with torch.inference_mode():
         for i in range(0, x.shape[0], bs):
-            out.append(rel_l2_velocity(net(x[i:i + bs], air[i:i + bs]), y[i:i + bs], air[i:i + bs]))
+            xb, ab = x[i:i + bs].to(dev), air[i:i + bs].to(dev)
+            out.append(rel_l2_velocity(net(xb, ab), y[i:i + bs].to(dev), ab).cpu())
     return torch.cat(out).numpy()
 
 
@@ -157,14 +161,15 @@ def subset_layouts(cases: list[Case], n: int, seed: int) -> list[Case]:
 
 
 def train(tcfg: TrainConfig, mcfg: ModelConfig, resume: bool, ckpt: Path, state_path: Path,
-          dirs: list[Path] | None = None, more_epochs: int = 0, cases: list[Case] | None = None) -> dict:
+          dirs: list[Path] | None = None, more_epochs: int = 0, cases: list[Case] | None = None,
+          device: str = "cpu") -> dict:
     """Train (or resume) in one chunk of at most ``tcfg.chunk_minutes``. ``more_epochs`` (with ``resume``)
     extends a run: a new one-cycle schedule at half the peak learning rate over that many further epochs.
     ``cases``: the data instead of ``load_all_cases(dirs)`` (a caller that runs several trainings on one
-    fixed set)."""
+    fixed set). ``device``: ``cpu`` or ``cuda:N`` (resolved); the data stay on the CPU, each batch crosses."""
     torch.set_num_threads(tcfg.threads)
     t_start = time.time()
-    state = torch.load(state_path, weights_only=True) if resume else None
+    state = torch.load(state_path, weights_only=True, map_location="cpu") if resume else None
     if resume and state is None:
         raise FileNotFoundError(f"--resume: no state at {state_path}; start without --resume")
     if state is not None:
@@ -207,7 +212,7 @@ def train(tcfg: TrainConfig, mcfg: ModelConfig, resume: bool, ckpt: Path, state_
         load_init(net, tcfg.init_from)   # its normalisation too
     elif state is None:
         net.set_normalisation(*normalisation_heads(xtr, ytr, atr, htr, mcfg))
-    net = net.to(memory_format=torch.channels_last)  # type: ignore[call-overload]  # torch stubs omit memory_format
+    net = net.to(device, memory_format=torch.channels_last)  # type: ignore[call-overload]  # torch stubs omit memory_format
     opt = torch.optim.AdamW(trainable_parameters(net, tcfg.train_only), lr=tcfg.lr, weight_decay=tcfg.weight_decay)
     steps_per_epoch = math.ceil(xtr.shape[0] / tcfg.batch_size)
     total = (tcfg.epochs - sched_start) * steps_per_epoch
@@ -246,11 +251,12 @@ def train(tcfg: TrainConfig, mcfg: ModelConfig, resume: bool, ckpt: Path, state_
         losses = []
         for i in range(0, len(perm), tcfg.batch_size):
             j = torch.from_numpy(perm[i:i + tcfg.batch_size])
-            xb = xtr[j].contiguous(memory_format=torch.channels_last)
-            pred = net.forward_heads(xb, atr[j])
+            xb = xtr[j].to(device).contiguous(memory_format=torch.channels_last)
+            ab, yb = atr[j].to(device), ytr[j].to(device)
+            pred = net.forward_heads(xb, ab)
             if mcfg.fidelity_heads:   # each sample's own head: URANS (0) or low fidelity (1)
-                pred = torch.where(htr[j].view(-1, 1, 1, 1) == 1, pred[:, 3:], pred[:, :3])
-            loss = loss_fn(tcfg.loss, pred, ytr[j], atr[j], net.out_std[:3], tcfg.p_weight, tcfg.strong_weight,
+                pred = torch.where(htr[j].to(device).view(-1, 1, 1, 1) == 1, pred[:, 3:], pred[:, :3])
+            loss = loss_fn(tcfg.loss, pred, yb, ab, net.out_std[:3], tcfg.p_weight, tcfg.strong_weight,
                            tcfg.strong_zone_u, tcfg.div_weight)
             opt.zero_grad(set_to_none=True)
             loss.backward()
@@ -273,7 +279,7 @@ def train(tcfg: TrainConfig, mcfg: ModelConfig, resume: bool, ckpt: Path, state_
     bar.close()
     save_state()
     export_net = SurrogateNet(mcfg)
-    export_net.load_state_dict(best_sd if best_sd is not None else net.state_dict())
+    export_net.load_state_dict(best_sd if best_sd is not None else net.state_dict())   # copied to the CPU
     meta = {"epochs_done": epoch, "train_seconds": round(train_s, 1), "best_val_rel_l2": best,
             "finished": epoch >= tcfg.epochs, "history": hist,
             "data": {p: len(v) for p, v in names.items()},
@@ -335,7 +341,15 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--checkpoint", type=Path, default=DEFAULT_CKPT)
     ap.add_argument("--state", type=Path, default=DEFAULT_STATE)
     ap.add_argument("--dirs", nargs="*", type=Path, default=None, help="case folders (default: shared + generated)")
+    add_device_arg(ap, default="auto", what="the training")
+    ap.add_argument("--recipe", choices=RECIPES, default="auto",
+                    help="base: v0.6's width and epochs; large: 3x the width (~9x the parameters), 2x the epochs, "
+                         "4x the batch; auto: large on a GPU, base on the CPU (wind_server/surrogate/recipe.py)")
     a = ap.parse_args(argv)
+    try:
+        device = resolve_device(a.device)
+    except DeviceError as e:
+        ap.error(str(e))
     tcfg = dataclass_from_args(TrainConfig, a, train_flags)
     if a.init_from:
         if not Path(a.init_from).is_file():
@@ -361,11 +375,12 @@ def main(argv: list[str] | None = None) -> int:
                                         fidelity_heads=a.fidelity_heads, spectral_levels=a.spectral_levels,
                                         spectral_modes=a.spectral_modes, refiner_channels=a.refiner_channels,
                                         refiner_depth=a.refiner_depth)
+        mcfg, tcfg = scale_recipe(mcfg, tcfg, recipe_for(a.recipe, device))
     if tcfg.train_only == "refiner" and not mcfg.refiner_channels:
         ap.error("--train-only refiner: the model has no refiner; add --refiner-channels N")
     if a.more_epochs and not a.resume:
         ap.error("--more-epochs extends a saved run: use it with --resume")
-    print(json.dumps(train(tcfg, mcfg, a.resume, a.checkpoint, a.state, a.dirs, a.more_epochs)))
+    print(json.dumps(train(tcfg, mcfg, a.resume, a.checkpoint, a.state, a.dirs, a.more_epochs, device=device)))
     return 0
 
 
