@@ -69,9 +69,12 @@ def _parser_of(tp: Any, name: str) -> tuple[Callable[[str], Any] | None, bool]:
 
 def add_dataclass_args(parser: argparse.ArgumentParser, cls: type, *, only: Iterable[str] | None = None,
                        exclude: Iterable[str] = (), helps: dict[str, str] | None = None,
-                       choices: dict[str, Iterable[Any]] | None = None, defaults: Any = None) -> list[str]:
+                       choices: dict[str, Iterable[Any]] | None = None, defaults: Any = None,
+                       types: dict[str, Callable[[str], Any]] | None = None) -> list[str]:
     """Add one flag per field of dataclass ``cls`` (``only`` these / not ``exclude``); defaults from
-    ``defaults`` (an instance) or the class. Returns the field names added (for ``dataclass_from_args``)."""
+    ``defaults`` (an instance) or the class; ``types``: a field's own argparse ``type=`` (a parser that checks
+    the value, e.g. ``protocol.device.parse_device``). Returns the field names added (for
+    ``dataclass_from_args``)."""
     if not dataclasses.is_dataclass(cls):
         raise TypeError(f"add_dataclass_args: {cls!r} is not a dataclass")
     hints = typing.get_type_hints(cls)
@@ -90,7 +93,7 @@ def add_dataclass_args(parser: argparse.ArgumentParser, cls: type, *, only: Iter
         if conv is None:
             parser.add_argument(_flag(n), dest=n, action=argparse.BooleanOptionalAction, default=default, help=text)
         else:
-            kw: dict[str, Any] = {"type": conv, "default": default, "dest": n, "help": text}
+            kw: dict[str, Any] = {"type": (types or {}).get(n, conv), "default": default, "dest": n, "help": text}
             if n in choices:
                 kw["choices"] = list(choices[n])
             parser.add_argument(_flag(n), **kw)

@@ -25,6 +25,7 @@ from flight.config import (
     WIND_CHOICES,
     EvalConfig,
 )
+from protocol.cli import OneLineParser
 from protocol.dataclass_cli import add_dataclass_args, dataclass_from_args
 from protocol.layout import DISTRICT_SIZE_M
 from sim_server.outcomes import parse_outcomes
@@ -73,11 +74,13 @@ class InputError(ValueError):
 
 def build_parser() -> argparse.ArgumentParser:
     """The flags of ``EvalConfig``'s fields (``protocol.dataclass_cli``), with their defaults."""
-    ap = argparse.ArgumentParser(
+    ap = OneLineParser(
         prog="python -m trainer.evaluate", formatter_class=argparse.ArgumentDefaultsHelpFormatter,
         description="Evaluate a WindSAR pilot on unseen districts in the full phase-4 wind; prints one JSON line "
                     "last (docs/DESIGN.md, command 2).")
-    add_dataclass_args(ap, EvalConfig, helps=HELPS, choices=CHOICES)
+    from protocol.device import parse_device
+
+    add_dataclass_args(ap, EvalConfig, helps=HELPS, choices=CHOICES, types={"device": parse_device})
     return ap
 
 

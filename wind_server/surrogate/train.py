@@ -24,6 +24,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from protocol.cli import OneLineParser
 from protocol.dataclass_cli import add_dataclass_args, dataclass_from_args
 from protocol.device import DeviceError, add_device_arg, resolve_device
 from wind_server.data.cases import Case
@@ -302,8 +303,8 @@ def _levels(text: str) -> tuple[int, ...]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m wind_server.surrogate.train", description=__doc__.split("\n")[0],
-                                 formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    ap = OneLineParser(prog="python -m wind_server.surrogate.train", description=__doc__.split("\n")[0],
+                       formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     m = ModelConfig()
     ap.add_argument("--resume", action="store_true", help="continue the run saved in --state")
     ap.add_argument("--more-epochs", type=int, default=0,
