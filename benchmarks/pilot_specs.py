@@ -82,14 +82,14 @@ def forecast_winds(cases: list[FlightCase], error: tuple[float, float], seed: in
     direction off by +-``error[0]`` deg and its speed by +-``error[1]`` %, the signs drawn per case from ``seed``
     (the same report for every pilot that reads it); the exact inlet for (0, 0)."""
     from protocol.layout import WindCondition
+    from sim_server.forecast import report_inlet  # the one rule, also the simulator's forecast observation's
 
     deg, pct = error
     if deg == 0.0 and pct == 0.0:
         return [WindCondition(fc.angle_deg, fc.speed_ms) for fc in cases]
     rng = np.random.default_rng(seed)
     signs = rng.choice([-1.0, 1.0], size=(len(cases), 2))
-    return [WindCondition((fc.angle_deg + s[0] * deg) % 360.0, fc.speed_ms * (1.0 + s[1] * pct / 100.0))
-            for fc, s in zip(cases, signs)]
+    return [report_inlet(WindCondition(fc.angle_deg, fc.speed_ms), s, deg, pct) for fc, s in zip(cases, signs)]
 
 
 def plan_fields(src: str, cases: list[FlightCase], items: list[tuple[FlightCase, Any]],

@@ -13,6 +13,7 @@ from dataclasses import asdict, dataclass, field, fields, replace
 from typing import Any
 
 from protocol.layout import DEFAULT_GRID_N, INLET_SPEED_RANGE_MS
+from sim_server.forecast import ForecastConfig
 
 WIND_MODES = ("none", "random", "headwind")
 PERCEPTION_MODES = ("oracle", "camera")
@@ -166,6 +167,7 @@ class SimConfig:
     reward: RewardConfig = field(default_factory=RewardConfig)
     perception: PerceptionConfig = field(default_factory=PerceptionConfig)
     task: TaskConfig = field(default_factory=TaskConfig)
+    forecast: ForecastConfig = field(default_factory=ForecastConfig)   # the "forecast" observation (off: 87 values)
 
     def __post_init__(self) -> None:
         n_sub = self.physics_hz / self.control_hz
@@ -190,6 +192,9 @@ class SimConfig:
                              f"{self.cfd_pool_env_fraction}")
         if self.cfd_pool_env_fraction < 1.0 and not self.cfd_pool_file:
             raise ValueError("SimConfig: cfd_pool_env_fraction < 1 needs cfd_pool_file (python -m wind_server.data.pool)")
+        if self.forecast.enabled and self.workers > 1:
+            raise ValueError("SimConfig: the forecast observation asks the wind server from the trainer's process; "
+                             "use workers=1 with forecast.enabled")
         if self.wind_source == "field" and not self.wind_field_file:
             raise ValueError("SimConfig: wind_source='field' needs wind_field_file (an npz with Ux, Uy, dx_m)")
 
@@ -224,7 +229,8 @@ class SimConfig:
     @staticmethod
     def from_dict(d: dict[str, Any]) -> "SimConfig":
         """Inverse of ``dataclasses.asdict`` (nested configs rebuilt)."""
-        subs = {"drone": DroneConfig, "reward": RewardConfig, "perception": PerceptionConfig, "task": TaskConfig}
+        subs = {"drone": DroneConfig, "reward": RewardConfig, "perception": PerceptionConfig, "task": TaskConfig,
+                "forecast": ForecastConfig}
         kw: dict[str, Any] = {}
         names = {f.name for f in fields(SimConfig)}
         for k, v in d.items():

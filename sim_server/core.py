@@ -19,6 +19,7 @@ from sim_server.cfd_pool import CfdPool, CfdPoolWind, headwind_pair
 from sim_server.config import SimConfig, TaskConfig
 from sim_server.district import LayoutProvider, heights_of, sample_start_target
 from sim_server.dynamics import ForceModel, clip_actions
+from sim_server.forecast import Forecaster, ForecastState
 from sim_server.observation import build_observation
 from sim_server.outcomes import Outcome
 from sim_server.perception import OraclePerception, boxes_of
@@ -33,10 +34,18 @@ OUTCOME_FLAGS = {Outcome.SUCCESS: "reached", Outcome.COLLISION: "collided", Outc
 
 class DistrictCore:
     def __init__(self, cfg: SimConfig, wind: WindSource | None = None, num_envs: int | None = None,
-                 layouts: Sequence[Layout] | None = None) -> None:
-        """``layouts``: env i flies ``layouts[i % len]`` (``Layout`` objects; instead of ``cfg.env_layout_files``)."""
+                 layouts: Sequence[Layout] | None = None, forecaster: Forecaster | None = None) -> None:
+        """``layouts``: env i flies ``layouts[i % len]`` (``Layout`` objects; instead of ``cfg.env_layout_files``).
+        ``forecaster``: where the forecast observation's field comes from (``cfg.forecast.enabled``; never the
+        flown field: ``sim_server/forecast.py``)."""
         self.cfg = cfg
         n = self.n = int(num_envs or cfg.num_envs)
+        self.forecast: ForecastState | None = None
+        if cfg.forecast.enabled:
+            if forecaster is None:
+                raise ValueError("SimConfig.forecast.enabled: pass forecaster= (the wind server's surrogate for the "
+                                 "reported inlet: sim_server.forecast.ServedForecaster(WindClient(...)))")
+            self.forecast = ForecastState(cfg.forecast, n, forecaster, cfg.seed, cfg.wind_grid_n)
         self.rng = np.random.default_rng(cfg.seed)
         self.fm = ForceModel(cfg.drone)
         self.pool: CfdPool | None = CfdPool(cfg.cfd_pool_file, cfg.cfd_pool_symmetries) if cfg.cfd_pool_file else None
@@ -211,6 +220,8 @@ class DistrictCore:
             if self.camera is not None:
                 self.camera.set_buildings(i, layout.buildings_m, h, layout.district_size_m)
         self.layouts[i], self.winds[i], self.fields[i] = layout, wind, field
+        if self.forecast is not None:
+            self.forecast.install(i, layout, wind)
         self.scene_serial[i] += 1
         self.grid.set_field(i, field, layout.district_size_m)
         self.start[i], self.target[i] = start, target
@@ -271,6 +282,8 @@ class DistrictCore:
         step_len = np.linalg.norm(self.pos - pos_before, axis=1)
         self.path_m += step_len
         self.drift = (self.pos - pos_before) / cfg.dt_control_s - v_des
+        if self.forecast is not None:
+            self.forecast.push(self.drift)
         wx, wy = self.grid.sample(self.pos[:, 0], self.pos[:, 1])
         in_strong = np.hypot(wx, wy) >= self.strong_thr
         self.dis_wind = np.where(in_strong, self.dis_wind + step_len, 0.0)
@@ -313,10 +326,15 @@ class DistrictCore:
     def observe(self) -> np.ndarray:
         _, verts, ok = self.perceive()
         c = self.cfg
-        return build_observation(box_vertices_m=verts, box_ok=ok, pos_m=self.pos, vel_ms=self.vel,
-                                 target_m=self.target, drift_ms=self.drift, strong_pos_m=self.strong_pos,
-                                 has_strong=self.has_strong, district_size_m=self.size_m,
-                                 top_speed_ms=c.drone.top_airspeed_ms, ceiling_m=c.drone.ceiling_m)
+        obs = build_observation(box_vertices_m=verts, box_ok=ok, pos_m=self.pos, vel_ms=self.vel,
+                                target_m=self.target, drift_ms=self.drift, strong_pos_m=self.strong_pos,
+                                has_strong=self.has_strong, district_size_m=self.size_m,
+                                top_speed_ms=c.drone.top_airspeed_ms, ceiling_m=c.drone.ceiling_m)
+        if self.forecast is None:
+            return obs
+        block = self.forecast.observe(self.pos, self.target, self.rects, self.valid, self.size_m,
+                                      c.drone.top_airspeed_ms)
+        return np.concatenate([obs, block], axis=1)      # (N, 87 + forecast.dim): split by the vec env
 
     def episode_summary(self, ids: np.ndarray, info: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
         """Per-episode values for the finished envs ``ids`` (before they are reset)."""

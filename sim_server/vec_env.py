@@ -53,6 +53,7 @@ from tensordict import TensorDict
 from protocol.layout import Layout
 from sim_server.config import SimConfig, TaskConfig
 from sim_server.core import DistrictCore
+from sim_server.forecast import FORECAST_KEY, Forecaster
 from sim_server.observation import DISTRICT_KEY, OBS_DIM
 from sim_server.privileged import PrivilegedState, Scene, scene_of, state_of
 from sim_server.wind import WindSource
@@ -61,8 +62,9 @@ from sim_server.workers import WorkerPool
 
 class DistrictVecEnv(VecEnv):
     def __init__(self, cfg: SimConfig, wind: WindSource | None = None,
-                 layouts: Sequence[Layout] | None = None) -> None:
-        """``layouts``: env i flies ``layouts[i % len]`` (``protocol.layout.Layout`` objects, in-process only)."""
+                 layouts: Sequence[Layout] | None = None, forecaster: Forecaster | None = None) -> None:
+        """``layouts``: env i flies ``layouts[i % len]`` (``protocol.layout.Layout`` objects, in-process only).
+        ``forecaster``: the forecast observation's source (``cfg.forecast.enabled``; group ``FORECAST_KEY``)."""
         self.cfg = cfg
         self.num_envs = cfg.num_envs
         self.num_actions = 3
@@ -79,7 +81,7 @@ class DistrictVecEnv(VecEnv):
             self.pool = WorkerPool(cfg, wind, cfg.workers)
             self._obs = self.pool.obs
         else:
-            self.core = DistrictCore(cfg, wind, layouts=layouts)
+            self.core = DistrictCore(cfg, wind, layouts=layouts, forecaster=forecaster)
             self.core.reset(np.arange(self.num_envs))
             self._obs = self.core.observe()
 
@@ -143,9 +145,11 @@ class DistrictVecEnv(VecEnv):
     def _pack(self, obs: np.ndarray) -> TensorDict:
         size = self.pool.state.district_size_m if self.pool is not None else self._local().size_m
         side = size.astype(np.float32).reshape(-1, 1)
-        return TensorDict({"policy": torch.from_numpy(obs.copy()).to(self.device),
-                           DISTRICT_KEY: torch.from_numpy(side).to(self.device)},
-                          batch_size=[self.num_envs], device=self.device)
+        groups = {"policy": torch.from_numpy(obs[:, :OBS_DIM].copy()).to(self.device),
+                  DISTRICT_KEY: torch.from_numpy(side).to(self.device)}
+        if obs.shape[1] > OBS_DIM:                   # the forecast observation (sim_server/forecast.py)
+            groups[FORECAST_KEY] = torch.from_numpy(obs[:, OBS_DIM:].copy()).to(self.device)
+        return TensorDict(groups, batch_size=[self.num_envs], device=self.device)
 
     def _sync_runner_lengths(self) -> None:
         # the runner may overwrite episode_length_buf (init_at_random_ep_len): honour it as elapsed steps

@@ -312,6 +312,22 @@ class WindGrid:
         return out[0], out[1]
 
 
+    def sample_many(self, x_m: np.ndarray, y_m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Wind (ux, uy) (N, K) at K points per env (``x_m``, ``y_m`` (N, K), each env's own district frame)."""
+        g = self.g
+        inv = self.inv_dx[:, None]
+        fx = np.clip(x_m * inv - 0.5, 0.0, g - 1.000001)
+        fy = np.clip(y_m * inv - 0.5, 0.0, g - 1.000001)
+        ix = np.minimum(fx.astype(np.int64), g - 2)
+        iy = np.minimum(fy.astype(np.int64), g - 2)
+        tx, ty = fx - ix, fy - iy
+        k = self._base[:, None] + iy * g + ix
+        w00, w01, w10, w11 = (1 - tx) * (1 - ty), tx * (1 - ty), (1 - tx) * ty, tx * ty
+        out = [arr[k] * w00 + arr[k + 1] * w01 + arr[k + g] * w10 + arr[k + g + 1] * w11
+               for arr in (self.ux.reshape(-1), self.uy.reshape(-1))]
+        return out[0], out[1]
+
+
 def sample_field(field: WindField, x_m: np.ndarray, y_m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Bilinear sample of one field at arbitrary points (same convention as :class:`WindGrid`)."""
     n = field.n

@@ -1,0 +1,163 @@
+"""The ``forecast`` observation: what a deployed drone knows beside the paper's 87 values.
+
+A search-and-rescue drone has the building map (public city data) and a weather report of the inlet wind, so it
+can run the surrogate on board: its forecast of the district's wind. It never has the field it actually flies.
+This module builds, per env and control step, an egocentric block of values from those:
+
+Index range (P = ``patch_cells``, H = ``history_steps``) | content | normalisation
+---------------------------------------------------------|---------|--------------
+0 .. 2P^2-1   | the forecast wind (u, v) at a P x P patch of points around the drone, spaced ``cell_m``, in the   | / top airspeed
+              | target frame (x' from the drone towards the target, y' to its left); point (r, c) lies at         |
+              | x' = (c - (P-1)/2) cell_m, y' = (r - (P-1)/2) cell_m; order [u' patch row-major, v' patch]       |
+2P^2 .. 3P^2-1 | the map's occupancy at the same points: 1 inside a building footprint or outside the district,  | 0 / 1
+              | else 0                                                                                          |
+3P^2 .. 3P^2+2H-1 | the felt wind: the wind drift of the last H control steps (newest first), target frame        | / top airspeed
+3P^2+2H .. +2 | the weather report: inlet speed, and the report's direction (cos, sin) in the target frame       | / top airspeed, 1
+
+The report is the true inlet off by ``error_deg`` of direction and ``error_pct`` of speed, the signs drawn per
+episode from a seeded stream of its own (``report_inlet``; the same rule as ``benchmarks.pilot_specs``), so a
+paper-87 run's random draws are untouched. The forecast field comes from a ``Forecaster``: the wind server's
+surrogate for the reported inlet (``ServedForecaster``; the deployment condition), or a local model (tests).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from protocol.layout import Layout, WindCondition
+from protocol.schemas import WindField
+
+FORECAST_STREAM = 0x464F5245   # "FORE": second entropy word of the report-error stream
+FORECAST_KEY = "forecast"      # the observation TensorDict's (N, ForecastConfig.dim) group
+
+
+@dataclass(frozen=True)
+class ForecastConfig:
+    """The forecast observation (off by default: the paper's 87 values alone)."""
+
+    enabled: bool = False
+    patch_cells: int = 11            # P: an odd number of points per side
+    cell_m: float = 20.0             # their spacing: 11 x 20 m covers 200 m around the drone
+    history_steps: int = 8           # H: felt-wind samples (1.6 s at 5 Hz)
+    error_deg: float = 10.0          # the weather report's direction error (+- this, sign drawn per episode)
+    error_pct: float = 15.0          # and speed error, percent
+
+    def __post_init__(self) -> None:
+        if self.patch_cells < 1 or self.patch_cells % 2 == 0:
+            raise ValueError(f"ForecastConfig.patch_cells: need an odd number >= 1, got {self.patch_cells}")
+        if not self.cell_m > 0 or self.history_steps < 1:
+            raise ValueError(f"ForecastConfig: need cell_m > 0 and history_steps >= 1, got {self}")
+        if not (0.0 <= self.error_deg <= 180.0 and 0.0 <= self.error_pct < 100.0):
+            raise ValueError(f"ForecastConfig: need 0 <= error_deg <= 180 and 0 <= error_pct < 100, got {self}")
+
+    @property
+    def dim(self) -> int:
+        p2 = self.patch_cells ** 2
+        return 3 * p2 + 2 * self.history_steps + 3
+
+
+Forecaster = Callable[[Layout, WindCondition], "WindField | None"]
+"""``forecaster(layout, reported_inlet) -> WindField`` (None: still air)."""
+
+
+def report_inlet(wind: WindCondition, signs: np.ndarray, error_deg: float, error_pct: float) -> WindCondition:
+    """The weather report of inlet ``wind``: direction off by ``signs[0] * error_deg``, speed by
+    ``signs[1] * error_pct`` percent (signs +-1); the inlet itself for (0, 0)."""
+    if error_deg == 0.0 and error_pct == 0.0:
+        return WindCondition(wind.angle_deg, wind.speed_ms)
+    return WindCondition((wind.angle_deg + float(signs[0]) * error_deg) % 360.0,
+                         wind.speed_ms * (1.0 + float(signs[1]) * error_pct / 100.0))
+
+
+class ServedForecaster:
+    """The wind server's forecast: ``client.solve(layout, reported inlet, model)`` (``protocol.client.WindClient``)."""
+
+    def __init__(self, client: object, model: str = "surrogate") -> None:
+        self.client, self.model = client, model
+
+    def __call__(self, layout: Layout, wind: WindCondition) -> WindField | None:
+        if wind.speed_ms <= 0.0:
+            return None
+        return self.client.solve(layout, wind, model=self.model)  # type: ignore[attr-defined]
+
+
+def patch_offsets(cfg: ForecastConfig) -> tuple[np.ndarray, np.ndarray]:
+    """(P*P,) x' and y' offsets (m, target frame) of the patch points, row-major (row = y', column = x')."""
+    k = (np.arange(cfg.patch_cells) - (cfg.patch_cells - 1) / 2) * cfg.cell_m
+    yy, xx = np.meshgrid(k, k, indexing="ij")
+    return xx.reshape(-1), yy.reshape(-1)
+
+
+def occupancy(px: np.ndarray, py: np.ndarray, rects: np.ndarray, valid: np.ndarray, size_m: np.ndarray
+              ) -> np.ndarray:
+    """(N, K) 1.0 where point (px, py) (N, K) lies in a valid footprint of its env (rects (N, B, 4) [xmin, ymin,
+    xmax, ymax], valid (N, B)) or outside the district [0, size_m], else 0.0."""
+    x, y = px[:, :, None], py[:, :, None]
+    r = rects[:, None, :, :]
+    inside = (x >= r[..., 0]) & (x <= r[..., 2]) & (y >= r[..., 1]) & (y <= r[..., 3]) & valid[:, None, :]
+    out = (px < 0) | (py < 0) | (px > size_m[:, None]) | (py > size_m[:, None])
+    return (inside.any(axis=2) | out).astype(np.float32)
+
+
+def to_target_frame(vx: np.ndarray, vy: np.ndarray, heading: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """World-frame vectors (..., K) into the target frame of ``heading`` (N,) rad (x' along it, y' to its left)."""
+    c, s = np.cos(heading), np.sin(heading)
+    if vx.ndim == 2:
+        c, s = c[:, None], s[:, None]
+    return c * vx + s * vy, -s * vx + c * vy
+
+
+class ForecastState:
+    """The N envs' forecasts, reports and felt-wind histories, shaped (num_envs, ...); ``observe`` builds the block.
+
+    ``install(i, layout, wind)`` at each new episode (draws the report, asks the forecaster, clears the history);
+    ``push(drift_ms)`` after each control step."""
+
+    def __init__(self, cfg: ForecastConfig, num_envs: int, forecaster: Forecaster, seed: int, grid_n: int) -> None:
+        from sim_server.wind import WindGrid
+
+        self.cfg, self.n, self.forecaster = cfg, int(num_envs), forecaster
+        self.rng = np.random.default_rng((int(seed), FORECAST_STREAM))
+        self.grid = WindGrid(self.n, grid_n)
+        self.reports: list[WindCondition | None] = [None] * self.n
+        self.fields: list[WindField | None] = [None] * self.n
+        self.history = np.zeros((self.n, cfg.history_steps, 2))
+        self.ox, self.oy = patch_offsets(cfg)
+
+    def install(self, i: int, layout: Layout, wind: WindCondition) -> None:
+        signs = self.rng.choice([-1.0, 1.0], size=2)
+        rep = report_inlet(wind, signs, self.cfg.error_deg, self.cfg.error_pct)
+        field = self.forecaster(layout, rep) if rep.speed_ms > 0.0 else None
+        self.reports[i], self.fields[i] = rep, field
+        self.grid.set_field(i, field, layout.district_size_m)
+        self.history[i] = 0.0
+
+    def push(self, drift_ms: np.ndarray) -> None:
+        """Add this step's wind drift (N, 3) world frame (x, y used) as the newest sample."""
+        self.history[:, 1:] = self.history[:, :-1]
+        self.history[:, 0] = drift_ms[:, :2]
+
+    def observe(self, pos_m: np.ndarray, target_m: np.ndarray, rects: np.ndarray, valid: np.ndarray,
+                size_m: np.ndarray, top_speed_ms: float) -> np.ndarray:
+        """(N, cfg.dim) float32 block (module docstring) for drones at ``pos_m`` (N, 3) flying to ``target_m``."""
+        d = target_m[:, :2] - pos_m[:, :2]
+        heading = np.arctan2(d[:, 1], d[:, 0])
+        c, s = np.cos(heading)[:, None], np.sin(heading)[:, None]
+        px = pos_m[:, :1] + c * self.ox[None, :] - s * self.oy[None, :]      # patch points, world frame (N, K)
+        py = pos_m[:, 1:2] + s * self.ox[None, :] + c * self.oy[None, :]
+        ux, uy = self.grid.sample_many(px, py)
+        u_t, v_t = to_target_frame(ux, uy, heading)
+        occ = occupancy(px, py, rects, valid, size_m)
+        hx, hy = to_target_frame(self.history[..., 0], self.history[..., 1], heading)
+        rep = np.zeros((self.n, 3))
+        for i, r in enumerate(self.reports):       # the report is per episode: N scalars, no per-step work
+            if r is not None and r.speed_ms > 0.0:
+                rep[i] = (r.speed_ms, np.cos(np.radians(r.angle_deg)), np.sin(np.radians(r.angle_deg)))
+        rc, rs = to_target_frame(rep[:, 1], rep[:, 2], heading)
+        block = np.concatenate([u_t / top_speed_ms, v_t / top_speed_ms, occ,
+                                np.stack([hx, hy], axis=2).reshape(self.n, -1) / top_speed_ms,
+                                np.stack([rep[:, 0] / top_speed_ms, rc, rs], axis=1)], axis=1)
+        return block.astype(np.float32)
