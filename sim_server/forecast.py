@@ -84,6 +84,14 @@ class ServedForecaster:
         return self.client.solve(layout, wind, model=self.model)  # type: ignore[attr-defined]
 
 
+def calm_forecaster(layout: Layout, wind: WindCondition) -> WindField | None:
+    """The forecaster of still air (phase 1): every report is calm, so it is never asked for a field."""
+    if wind.speed_ms > 0.0:
+        raise RuntimeError(f"calm_forecaster asked for a forecast of {wind}: a windy episode needs a real forecaster "
+                           "(the wind server's: ServedForecaster)")
+    return None
+
+
 def patch_offsets(cfg: ForecastConfig) -> tuple[np.ndarray, np.ndarray]:
     """(P*P,) x' and y' offsets (m, target frame) of the patch points, row-major (row = y', column = x')."""
     k = (np.arange(cfg.patch_cells) - (cfg.patch_cells - 1) / 2) * cfg.cell_m

@@ -15,6 +15,7 @@ from typing import Any
 
 from protocol.bounds import check_fields, setting
 from protocol.layout import INLET_SPEED_RANGE_MS
+from sim_server.forecast import FORECAST_KEY, ForecastConfig
 
 POLICY_CLASS = "trainer.model:PaperLSTMPolicy"
 
@@ -200,6 +201,9 @@ class TrainConfig:
     imitation: ImitationConfig = field(default_factory=ImitationConfig)
     shield: ShieldConfig = field(default_factory=ShieldConfig)
     sim_overrides: dict[str, Any] = field(default_factory=dict)   # extra SimConfig fields (e.g. max_episode_s)
+    # the observation the pilot reads: the paper's 87 values, or beside them the forecast block
+    # (sim_server/forecast.py: the wind server's forecast for a weather report, the map, the felt wind)
+    forecast: ForecastConfig = field(default_factory=ForecastConfig)
     torch_threads: int = setting(1, ge=1)
     # PPO update on a second thread during the next rollout (trainer/overlap.py: policy lag of one update)
     overlap_update: bool = False
@@ -248,7 +252,7 @@ class TrainConfig:
         return {
             "num_steps_per_env": self.num_steps_per_env,
             "save_interval": 10**9,        # rsl-rl's own model_{it}.pt files are not used; we save atomically
-            "obs_groups": {"actor": ["policy"], "critic": ["policy"]},
+            "obs_groups": {"actor": self.obs_groups(), "critic": self.obs_groups()},
             "algorithm": dict(class_name="PPO", **dataclasses.asdict(self.ppo)),
             "actor": actor,
             "critic": dict(common),
@@ -256,6 +260,16 @@ class TrainConfig:
             "logger": "tensorboard",
             "run_name": Path(self.run_dir).name,
         }
+
+    def obs_groups(self) -> list[str]:
+        """The observation groups the networks read: ``policy`` (the paper's 87 values), and ``forecast`` when
+        ``forecast.enabled``."""
+        return ["policy", FORECAST_KEY] if self.forecast.enabled else ["policy"]
+
+    @property
+    def observation(self) -> str:
+        """``paper87`` or ``forecast``: what a checkpoint of this config reads (every command takes it from there)."""
+        return "forecast" if self.forecast.enabled else "paper87"
 
     # ---- JSON ------------------------------------------------------------------------------------------------
     def to_json_dict(self) -> dict[str, Any]:
@@ -296,6 +310,7 @@ _ABSENT_MEANS: dict[str, dict[str, Any]] = {
 _RETIRED: dict[str, set[str]] = {"ShieldConfig": {"top_airspeed_ms", "district_m"}}
 
 _NESTED: dict[tuple[str, str], type] = {
+    ("TrainConfig", "forecast"): ForecastConfig,
     ("TrainConfig", "model"): ModelConfig,
     ("TrainConfig", "ppo"): PPOConfig,
     ("TrainConfig", "curriculum"): CurriculumConfig,

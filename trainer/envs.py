@@ -79,6 +79,15 @@ class WindLink:
             raise
         return self
 
+    def forecaster(self) -> Any:
+        """The forecast observation's source: this link's wind server, the surrogate for the reported inlet
+        (``sim_server.forecast.ServedForecaster``); the link must be open."""
+        from sim_server.forecast import ServedForecaster
+
+        if self.client is None:
+            raise RuntimeError("WindLink.forecaster: open() the link first")
+        return ServedForecaster(self.client, model=self.model)
+
     def source(self, prefetch: bool = True) -> Any:
         """A fresh ``sim_server.wind.ProtocolWind`` for one env (closed by ``close``)."""
         from protocol.transfer import TransferConfig
@@ -144,12 +153,12 @@ def make_sim_config(num_envs: int, seed: int, task: TaskConfig, wind_source: str
     return dataclasses.replace(base, task=sim_task(task, max_ep))
 
 
-def make_env(sim_cfg: Any, wind: Any = None, shield: Any = None) -> DistrictVecEnv | ShieldedEnv:
+def make_env(sim_cfg: Any, wind: Any = None, shield: Any = None, forecaster: Any = None) -> DistrictVecEnv | ShieldedEnv:
     """The simulator's vectorised env; wrapped in ``trainer.shield.ShieldedEnv`` when ``shield`` (a
-    ``ShieldConfig``) is enabled."""
+    ``ShieldConfig``) is enabled. ``forecaster``: the forecast observation's source (``sim_cfg.forecast``)."""
     from sim_server.vec_env import DistrictVecEnv
 
-    env: DistrictVecEnv | ShieldedEnv = DistrictVecEnv(sim_cfg, wind=wind)
+    env: DistrictVecEnv | ShieldedEnv = DistrictVecEnv(sim_cfg, wind=wind, forecaster=forecaster)
     if shield is not None and shield.enabled:
         from trainer.shield import ShieldedEnv
 

@@ -106,6 +106,16 @@ def check_checkpoint(path: str) -> None:
         if b"train_config" not in blob or b"actor_state_dict" not in blob:
             raise InputError(f"--checkpoint {p}: a torch file, but not a policy written by trainer.train (no "
                              f"train_config; a wind surrogate checkpoint?); {hint}")
+    from trainer.checkpoint_peek import PeekError, peek_checkpoint
+
+    try:
+        fc = (peek_checkpoint(p).get("train_config") or {}).get("forecast") or {}
+    except PeekError:
+        return
+    if fc.get("enabled"):
+        raise InputError(f"--checkpoint {p}: a pilot of the forecast observation (it reads the wind server's "
+                         "forecast beside the 87 values); trainer.evaluate flies paper-87 pilots only so far: "
+                         "nothing is flown without its forecast")
 
 
 def check_wind_field(path: str) -> None:

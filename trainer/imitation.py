@@ -120,7 +120,8 @@ class DaggerLearner:
         dev, env_dev = self.device, getattr(self.env, "device", "cpu")
         h0_a, h0_c = _state(actor, self.n, dev), _state(critic, self.n, dev)
         obs = obs.to(dev)
-        buf: dict[str, list[torch.Tensor]] = {k: [] for k in ("obs", "label", "done", "reward", "value", "weight")}
+        buf: dict[str, list[torch.Tensor]] = {k: [] for k in ("obs", "obs_critic", "label", "done", "reward", "value",
+                                                               "weight")}
         with torch.inference_mode():
             for _ in range(t_len):
                 label = torch.as_tensor(self.expert.actions()).to(dev)
@@ -128,7 +129,8 @@ class DaggerLearner:
                 value = critic(obs).reshape(-1)
                 noisy = mean + self.icfg.action_noise * torch.randn_like(mean)
                 act = torch.where(self.expert_flown.to(dev)[:, None], label, noisy)
-                buf["obs"].append(obs["policy"].clone())
+                buf["obs"].append(torch.cat([obs[g] for g in actor.obs_groups], dim=-1))    # its groups, flat
+                buf["obs_critic"].append(torch.cat([obs[g] for g in critic.obs_groups], dim=-1))
                 buf["label"].append(label)
                 buf["weight"].append(torch.as_tensor(
                     1.0 + self.icfg.near_weight * np.exp(-self.expert.wall_dist_m / 15.0), dtype=torch.float32,
@@ -164,7 +166,7 @@ class DaggerLearner:
                 h_c = (h0_c[0][:, idx], h0_c[1][:, idx])
                 obs_mb, done_mb = st["obs"][:, idx], st["done"][:, idx]
                 mean = unroll(actor, obs_mb, done_mb, h_a)
-                value = unroll(critic, obs_mb, done_mb, h_c).squeeze(-1)
+                value = unroll(critic, st["obs_critic"][:, idx], done_mb, h_c).squeeze(-1)
                 la = torch.mean(st["weight"][:, idx].unsqueeze(-1) * (mean - st["label"][:, idx]) ** 2)
                 lv = torch.mean((value - returns[:, idx]) ** 2)
                 loss = la + self.icfg.value_loss_coef * lv

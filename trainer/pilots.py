@@ -84,6 +84,10 @@ def load_actor(checkpoint: str | Path, obs: Any, device: str = "cpu") -> tuple[P
     if "train_config" not in infos:
         raise ValueError(f"{path} has no infos['train_config']; it was not written by trainer.train")
     cfg = TrainConfig.from_json_dict(infos["train_config"])
+    missing = [g for g in cfg.obs_groups() if g not in obs.keys()]
+    if missing:
+        raise ValueError(f"{path} reads the {cfg.observation} observation (groups {missing} too), which this "
+                         "simulator does not give; fly it where its forecast is served (sim_server/forecast.py)")
     rsl = cfg.to_rsl()
     actor_cfg = {k: v for k, v in rsl["actor"].items() if k != "class_name"}
     actor = PaperLSTMPolicy(obs, rsl["obs_groups"], "actor", 3, **actor_cfg)

@@ -156,6 +156,7 @@ def run(plan: TrainPlan) -> int:
         return report(e)
     import torch
 
+    from sim_server.forecast import calm_forecaster
     from trainer.checkpoint import checkpoint_meta, truncate_metrics
     from trainer.placement import describe_sim_workers, sim_workers_for
     from trainer.runner import CurriculumRunner, StopRequested
@@ -205,7 +206,8 @@ def run(plan: TrainPlan) -> int:
                 if (phase_needs_wind(phase) and cfg.sim_overrides.get("cfd_pool_file")
                         and cfg.wind.pool_fields == "openfoam"):
                     sim_wind = "cfd_pool"     # OpenFOAM fields from the pool file (all envs: no wind server)
-                if phase_needs_wind(phase) and (sim_wind != "cfd_pool" or pool_frac < 1.0):
+                served = sim_wind != "cfd_pool" or pool_frac < 1.0     # some envs fly the wind server's fields
+                if phase_needs_wind(phase) and (served or cfg.forecast.enabled):   # the forecast: always served
                     if link is None:
                         link = WindLink(cfg.wind.model, endpoint, cfg.wind.start_server,
                                         log_path=str(log_dir / "wind_server.log"),
@@ -215,13 +217,19 @@ def run(plan: TrainPlan) -> int:
                         print(f"wind: {cfg.wind.model} at {endpoint} "
                               f"({'started here' if link.started_server else 'already running'}), "
                               f"transfer {cfg.wind.transfer}")
-                    wind_src = link.source(prefetch=cfg.wind.transfer == "prefetch")
+                    if served:
+                        wind_src = link.source(prefetch=cfg.wind.transfer == "prefetch")
                 workers = sim_workers_for(opts.sim_workers, num_envs=cfg.num_envs, learner_threads=cfg.torch_threads,
                                           wind=phase_needs_wind(phase) or bool(cfg.sim_overrides.get("layout_file")))
+                if cfg.forecast.enabled:
+                    workers = 1                # the forecast is asked from the trainer's process
                 sim_cfg = make_sim_config(cfg.num_envs, cfg.seed + done_its, task_for_phase(phase, 0, cfg.curriculum),
                                           wind_source=sim_wind, overrides=cfg.sim_overrides,
-                                          **({"workers": workers} if workers > 1 else {}))
-                env = make_env(sim_cfg, wind=wind_src, shield=cfg.shield)
+                                          forecast=cfg.forecast, **({"workers": workers} if workers > 1 else {}))
+                forecaster = None
+                if cfg.forecast.enabled:       # still air (phase 1): every report is calm, nothing is asked
+                    forecaster = link.forecaster() if link is not None else calm_forecaster
+                env = make_env(sim_cfg, wind=wind_src, shield=cfg.shield, forecaster=forecaster)
                 try:
                     def apply_task(t: TaskConfig, e: DistrictVecEnv | ShieldedEnv = env) -> None:
                         e.set_task(_sim_task(t, cfg))

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import math
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -74,6 +75,17 @@ class TrainPlan:
     options: RunOptions
 
 
+def _forecast_error(text: str) -> tuple[float, float]:
+    parts = text.split(",")
+    try:
+        deg, pct = (float(p) for p in parts) if len(parts) == 2 else (math.nan, math.nan)
+    except ValueError:
+        deg = pct = math.nan
+    if not (0.0 <= deg <= 180.0 and 0.0 <= pct < 100.0):
+        raise argparse.ArgumentTypeError(f"expected DEG,PCT with 0 <= DEG <= 180 and 0 <= PCT < 100, got {text!r}")
+    return deg, pct
+
+
 def build_parser(prog: str = PROG) -> argparse.ArgumentParser:
     ap = OneLineParser(prog=prog, description="Train the WindSAR PPO-LSTM policy (4-phase curriculum).")
     ap.add_argument("--quick", action="store_true", help="small setting that shows learning in a few minutes")
@@ -121,6 +133,14 @@ def build_parser(prog: str = PROG) -> argparse.ArgumentParser:
     ap.add_argument("--perception", choices=("oracle", "camera"), default=None,
                     help="the boxes the policy sees: exact (oracle, the default) or from the front depth camera "
                          "(camera: the paper's sensing, ~10x slower per step)")
+    ap.add_argument("--observation", choices=("paper87", "forecast"), default=None,
+                    help="what the pilot reads (new runs; a resumed run keeps its checkpoint's): the paper's 87 values "
+                         "(default), or beside them the forecast block: the wind server's forecast for a weather "
+                         "report of the inlet, the map's occupancy around the drone and the felt wind "
+                         "(sim_server/forecast.py)")
+    ap.add_argument("--forecast-error", default=None, type=_forecast_error, metavar="DEG,PCT",
+                    help="with --observation forecast: the weather report's inlet error, direction (deg) and speed "
+                         "(%%), the signs drawn per episode (default 10,15)")
     ap.add_argument("--cfd-pool", default=None,
                     help="fly the wind phases in the OpenFOAM fields of this pool of CFD cases instead of the wind "
                          "service (python -m wind_server.data.pool --split train --out runs/cfd_pool/train.npz; "
@@ -226,6 +246,14 @@ def _changes(args: argparse.Namespace, cfg: TrainConfig, resume_path: Path | Non
     changes["wind"] = wind
     if args.imitation_iterations is not None:
         changes["imitation"] = dataclasses.replace(cfg.imitation, iterations=args.imitation_iterations)
+    fc = cfg.forecast
+    if args.observation is not None and resume_path is None:
+        fc = dataclasses.replace(fc, enabled=args.observation == "forecast")
+    if args.forecast_error is not None:
+        if not fc.enabled:
+            raise InputError("--forecast-error: the run reads no forecast; add --observation forecast")
+        fc = dataclasses.replace(fc, error_deg=args.forecast_error[0], error_pct=args.forecast_error[1])
+    changes["forecast"] = fc
     ov = dict(cfg.sim_overrides)
     if args.perception is not None:
         ov["perception"] = {**dict(ov.get("perception") or {}), "mode": args.perception}

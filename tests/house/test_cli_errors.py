@@ -117,7 +117,8 @@ def test_every_training_flag_refuses_a_bad_value(tmp_path: Path, capsys) -> None
              "--run-dir": [f["text"], f["under_file"]],
              "--layout": [f["missing"], f["dir"], f["text"], f["bad_json"], f["npz"]],
              "--cfd-pool": [f["missing"], f["dir"], f["text"], f["npz"], LAYOUT],
-             "--num-envs": ["6"]}              # 6 envs do not split into the 4 PPO mini-batches (a config rule)
+             "--num-envs": ["6"],              # 6 envs do not split into the 4 PPO mini-batches (a config rule)
+             "--forecast-error": ["10", "x,1", "200,5", "5,100", "10,15"]}   # the last: no forecast is read
     cases = walk(build_parser(PROG), extra)
     assert len(cases) > 60
     for flag, value in cases:

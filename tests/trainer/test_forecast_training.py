@@ -1,0 +1,52 @@
+"""Training the forecast pilot (``--observation forecast``): the checkpoint records the observation and the
+networks read the 87 values and the forecast block; commands that cannot give the forecast refuse it in one
+line instead of flying it on zeros."""
+
+from __future__ import annotations
+
+import json
+import socket
+import subprocess
+import sys
+from pathlib import Path
+
+import torch
+
+from sim_server.forecast import ForecastConfig
+from sim_server.observation import OBS_DIM
+from trainer.train import main as train_main
+
+REPO = Path(__file__).resolve().parents[2]
+
+
+def _port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def test_a_forecast_pilot_trains_in_served_wind_and_records_its_observation(tmp_path: Path) -> None:
+    run = tmp_path / "fc"
+    rc = train_main(["--quick", "--start-phase", "2", "--imitation-iterations", "2", "--iterations", "3",
+                     "--observation", "forecast", "--forecast-error", "20,25", "--run-dir", str(run),
+                     "--wind-model", "analytic", "--wind-endpoint", f"tcp/127.0.0.1:{_port()}", "--no-progress"])
+    assert rc == 0
+    cfg = json.loads((run / "train_config.json").read_text())
+    assert cfg["forecast"]["enabled"] and (cfg["forecast"]["error_deg"], cfg["forecast"]["error_pct"]) == (20.0, 25.0)
+    ck = torch.load(run / "latest.pt", weights_only=True)
+    width = OBS_DIM + ForecastConfig().dim
+    assert ck["actor_state_dict"]["obs_normalizer._mean"].shape[-1] == width == 469
+    assert ck["critic_state_dict"]["obs_normalizer._mean"].shape[-1] == width
+    p = subprocess.run([sys.executable, "-m", "trainer.evaluate", "--checkpoint", str(run / "latest.pt"),
+                        "--episodes", "2"], cwd=REPO, capture_output=True, text=True, timeout=60)
+    lines = p.stderr.strip().splitlines()
+    assert p.returncode == 2 and len(lines) == 1 and "forecast observation" in lines[0], p.stderr
+
+
+def test_a_paper_run_keeps_the_87_values(tmp_path: Path) -> None:
+    from trainer.train_cli import parse_args, plan_run
+
+    plan = plan_run(parse_args(["--run-dir", str(tmp_path / "p")]))
+    assert plan.cfg.observation == "paper87" and plan.cfg.obs_groups() == ["policy"]
+    plan = plan_run(parse_args(["--run-dir", str(tmp_path / "f"), "--observation", "forecast"]))
+    assert plan.cfg.observation == "forecast" and plan.cfg.obs_groups() == ["policy", "forecast"]
