@@ -59,9 +59,9 @@ def fly_cases(pilot: str, cases: list[FlightCase], fields: list[WindField], epis
 
     if pilot not in ("policy", "expert", "hybrid"):
         raise ValueError(f"fly_cases: pilot must be 'policy', 'expert' or 'hybrid', got {pilot!r}")
-    if plan_fields is not None and (pilot == "policy" or len(plan_fields) != len(cases)):
-        raise ValueError(f"fly_cases: plan_fields are for the expert and hybrid pilots, one per case "
-                         f"({len(plan_fields)} for {len(cases)} cases, pilot {pilot!r})")
+    if plan_fields is not None and len(plan_fields) != len(cases):
+        raise ValueError(f"fly_cases: plan_fields are one per case ({len(plan_fields)} for {len(cases)} cases, "
+                         f"pilot {pilot!r}): the planner's, the hybrid's planner's or a forecast policy's forecast")
     if pilot == "hybrid" and plan_fields is None:
         raise ValueError("fly_cases: the hybrid pilot needs plan_fields (its planner's map-informed field)")
     if len(cases) != len(fields) or not cases:

@@ -46,6 +46,7 @@ from benchmarks.pilot_specs import (
     plan_fields,
 )
 from benchmarks.validation import ROOT, ValidationConfig, manhattan_cases, test_cases
+from trainer.pilots import trained_forecast
 
 
 @dataclass(frozen=True)
@@ -159,15 +160,23 @@ def run(cfg: PilotsConfig, out_path: Path) -> dict[str, Any]:
             src, local, _ = parse_map_planner(cfg.hybrid_planner)
             hyb = {"plan_fields": plans(src, False), "local_wind": local}
         kind = "hybrid" if hyb else "policy"
+        reads_forecast = trained_forecast(ckpt).enabled
+        if reads_forecast:     # its forecast: the surrogate's field of the weather report, as the map planner's
+            if hyb:
+                raise ValueError(f"--hybrid {name}: a forecast-reading pilot flies alone")
+            hyb = {"plan_fields": plans("surrogate", False)}
         hyb["map_keep"] = dict(cfg.map_filter_pilots).get(name, 0)
         res = fly_cases(kind, cases, fields, cfg.episodes, cfg.seed, ckpt, desc=f"{name} in cfd", escape=esc, **hyb)
         _check_paired(name, res, planner)
         if kind == "hybrid":
             hyb["plan_fields"] = plans(parse_map_planner(cfg.hybrid_planner)[0], True)
+        elif reads_forecast:
+            hyb["plan_fields"] = plans("surrogate", True)
         man_res = fly_cases(kind, man_cases, man_fields, cfg.manhattan_episodes, cfg.seed, ckpt,
                             desc=f"{name} manhattan", escape=esc, **hyb)
         s = pilot_summary(res.records, planner.records, cfg.speeds_ms)
         s["checkpoint"], s["escape"], s["map_keep"] = ckpt, esc is not False, hyb["map_keep"]
+        s["observation"] = "forecast" if reads_forecast else "paper87"
         if kind == "hybrid":
             s["hybrid_planner"] = cfg.hybrid_planner
         if over:

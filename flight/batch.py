@@ -18,13 +18,18 @@ from flight.scenario import Scenario
 from protocol.layout import WindCondition
 from protocol.schemas import WindField
 from sim_server.config import SimConfig, TaskConfig
+from sim_server.forecast import ForecastConfig
 from sim_server.tasks import task
 
 
 def scenario_env(scenarios: list[Scenario], episodes_each: int, seed: int, *, perception: str = "oracle",
-                 max_episode_s: float | None = None, task_cfg: TaskConfig | None = None) -> Any:
+                 max_episode_s: float | None = None, task_cfg: TaskConfig | None = None,
+                 forecast: ForecastConfig | None = None) -> Any:
     """The ``DistrictVecEnv`` of ``len(scenarios) * episodes_each`` envs flying ``scenarios`` (see the module
-    docstring); ``task_cfg`` defaults to the registry's ``cfd_validation`` task (``eval/none`` in still air)."""
+    docstring); ``task_cfg`` defaults to the registry's ``cfd_validation`` task (``eval/none`` in still air).
+    ``forecast`` (enabled): the envs give the forecast observation, each scenario's ``plan_field`` as its
+    forecast (the field of its weather report, never the flown one: ``sim_server.forecast.ScenarioForecaster``)."""
+    from sim_server.forecast import ScenarioForecaster
     from sim_server.vec_env import DistrictVecEnv
     from sim_server.wind import PerEnvFieldWind
 
@@ -47,9 +52,18 @@ def scenario_env(scenarios: list[Scenario], episodes_each: int, seed: int, *, pe
     if max_episode_s is not None:
         tcfg = dataclasses.replace(tcfg, max_episode_s=float(max_episode_s))
     n = len(scenarios) * e
-    cfg = SimConfig(num_envs=n, seed=seed, wind_source="none", task=tcfg,
+    forecaster = None
+    if forecast is not None and forecast.enabled:
+        if is_windy and any(s.plan_field is None or s.inlet is None for s in scenarios):
+            raise ValueError("scenario_env: a forecast-reading pilot needs every windy scenario's forecast "
+                             "(Scenario.plan_field: the field of its weather report)")
+        forecast = dataclasses.replace(forecast, error_deg=0.0, error_pct=0.0)   # the report: the forecast's own
+        forecaster = ScenarioForecaster([(s.layout, s.inlet, s.plan_field) for s in scenarios  # type: ignore[misc]
+                                         if s.plan_field is not None and s.inlet is not None])
+    cfg = SimConfig(num_envs=n, seed=seed, wind_source="none", task=tcfg, forecast=forecast or ForecastConfig(),
                     perception=dataclasses.replace(SimConfig().perception, mode=perception))
-    env = DistrictVecEnv(cfg, wind=PerEnvFieldWind(fields), layouts=[s.layout for s in scenarios for _ in range(e)])
+    env = DistrictVecEnv(cfg, wind=PerEnvFieldWind(fields), layouts=[s.layout for s in scenarios for _ in range(e)],
+                         forecaster=forecaster)
     if placed.pop():
         try:
             env.place(np.arange(n), np.stack([s.start_w_m for s in scenarios for _ in range(e)]),  # type: ignore[misc]

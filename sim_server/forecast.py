@@ -84,6 +84,31 @@ class ServedForecaster:
         return self.client.solve(layout, wind, model=self.model)  # type: ignore[attr-defined]
 
 
+class ScenarioForecaster:
+    """Fixed forecasts per (layout, flown inlet): a benchmark's cases, each with the forecast its weather report
+    gives (``flight.scenario.Scenario.plan_field``, whose ``wind`` is the report). Use with a zero report error:
+    the env asks with the flown inlet, and the forecast's own inlet becomes the observation's report."""
+
+    def __init__(self, items: list[tuple[Layout, WindCondition, WindField]]) -> None:
+        """``items``: (layout, the inlet flown, the forecast read) per case."""
+        self._by: dict[tuple[int, float, float], WindField] = {}
+        for layout, flown, field in items:
+            if field.wind is None:
+                raise ValueError("ScenarioForecaster: every forecast needs its report (WindField.wind)")
+            self._by.setdefault((id(layout), *self._key(flown)), field)
+
+    @staticmethod
+    def _key(w: WindCondition) -> tuple[float, float]:
+        return round(w.angle_deg % 360.0, 6), round(w.speed_ms, 6)
+
+    def __call__(self, layout: Layout, wind: WindCondition) -> WindField | None:
+        f = self._by.get((id(layout), *self._key(wind)))
+        if f is None:
+            raise KeyError(f"ScenarioForecaster: no forecast for this layout at inlet {wind}; give every scenario "
+                           "its forecast (Scenario.plan_field)")
+        return f
+
+
 def calm_forecaster(layout: Layout, wind: WindCondition) -> WindField | None:
     """The forecaster of still air (phase 1): every report is calm, so it is never asked for a field."""
     if wind.speed_ms > 0.0:
@@ -139,6 +164,8 @@ class ForecastState:
         signs = self.rng.choice([-1.0, 1.0], size=2)
         rep = report_inlet(wind, signs, self.cfg.error_deg, self.cfg.error_pct)
         field = self.forecaster(layout, rep) if rep.speed_ms > 0.0 else None
+        if field is not None and field.wind is not None:
+            rep = field.wind        # the inlet the forecast was made for is the report (a scenario's own forecast)
         self.reports[i], self.fields[i] = rep, field
         self.grid.set_field(i, field, layout.district_size_m)
         self.history[i] = 0.0

@@ -15,7 +15,7 @@ from flight.batch import scenario_env
 from flight.loop import Progress, fly_episodes
 from flight.scenario import Scenario
 from trainer.config import ShieldConfig, TrainConfig
-from trainer.pilots import PilotSpec, make_pilot, trained_perception
+from trainer.pilots import PilotSpec, make_pilot, trained_forecast, trained_perception
 
 
 @dataclass
@@ -41,18 +41,23 @@ def fly_scenarios(spec: PilotSpec, scenarios: list[Scenario], episodes_each: int
     with_plan = {s.plan_field is not None for s in scenarios}
     if len(with_plan) > 1:
         raise ValueError("fly_scenarios: give every scenario a plan_field or none of them")
-    if spec.kind == "policy" and True in with_plan:
-        raise ValueError("fly_scenarios: plan fields are for the planner and the hybrid; the policy reads none")
+    forecast = trained_forecast(spec.checkpoint) if spec.kind != "expert" else None
+    reads_forecast = forecast is not None and forecast.enabled
+    if spec.kind == "policy" and True in with_plan and not reads_forecast:
+        raise ValueError("fly_scenarios: plan fields are for the planner, the hybrid and a forecast-reading policy; "
+                         "this policy reads none")
+    if spec.kind == "hybrid" and reads_forecast:
+        raise ValueError("fly_scenarios: a forecast-reading policy flies alone (its plan fields are its forecast)")
     e = int(episodes_each)
     n = len(scenarios) * e
     torch.manual_seed(seed)
     perception = trained_perception(spec.checkpoint) if spec.kind != "expert" else "oracle"
-    env = scenario_env(scenarios, e, seed, perception=perception, max_episode_s=max_episode_s)
+    env = scenario_env(scenarios, e, seed, perception=perception, max_episode_s=max_episode_s, forecast=forecast)
     try:
         st = env.privileged()
         starts, targets = st.start_w_m.copy(), st.target_w_m.copy()
         plan = None
-        if True in with_plan:
+        if True in with_plan and not reads_forecast:
             plan = [(s.plan_field.ux, s.plan_field.uy) for s in scenarios for _ in range(e)]  # type: ignore[union-attr]
         pilot, env, _, _ = make_pilot(spec, env, plan_fields=plan)
         bar = progress if progress is not None else tqdm(total=n, desc=desc, unit="ep", leave=False,

@@ -20,6 +20,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from sim_server.forecast import ForecastConfig
 from trainer.config import ShieldConfig, TrainConfig
 
 if TYPE_CHECKING:
@@ -99,6 +100,13 @@ def load_actor(checkpoint: str | Path, obs: Any, device: str = "cpu") -> tuple[P
     if dev == "cpu":
         return actor, cfg
     return OnDevice(actor.to(dev), dev), cfg
+
+
+def trained_forecast(checkpoint: str) -> ForecastConfig:
+    """The forecast observation a policy checkpoint reads (``TrainConfig.forecast``; disabled: the 87 values)."""
+    from trainer.checkpoint import checkpoint_meta
+
+    return TrainConfig.from_json_dict(checkpoint_meta(checkpoint)["train_config"]).forecast
 
 
 def trained_perception(checkpoint: str) -> str:

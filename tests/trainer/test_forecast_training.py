@@ -50,3 +50,36 @@ def test_a_paper_run_keeps_the_87_values(tmp_path: Path) -> None:
     assert plan.cfg.observation == "paper87" and plan.cfg.obs_groups() == ["policy"]
     plan = plan_run(parse_args(["--run-dir", str(tmp_path / "f"), "--observation", "forecast"]))
     assert plan.cfg.observation == "forecast" and plan.cfg.obs_groups() == ["policy", "forecast"]
+
+
+def test_a_scenario_reads_its_own_forecast_never_the_flown_field() -> None:
+    """``flight.batch.scenario_env``: the forecast observation of a benchmark's case is its plan_field (the field
+    of its weather report) and the report block is that field's inlet, not the flown one."""
+    import math
+
+    import numpy as np
+
+    from flight.batch import scenario_env
+    from flight.scenario import Scenario
+    from protocol.layout import WindCondition, random_layout
+    from protocol.schemas import WindField
+
+    lay = random_layout(5)
+    flown, report = WindCondition(30.0, 8.0), WindCondition(40.0, 9.2)
+    sc = Scenario(lay, field=WindField.uniform(flown, n=64, district_size_m=lay.district_size_m),
+                  plan_field=WindField.uniform(report, n=64, district_size_m=lay.district_size_m))
+    env = scenario_env([sc], 2, seed=1, forecast=ForecastConfig(enabled=True))
+    try:
+        block = env.get_observations()["forecast"].numpy()
+        core = env.core
+        for i in range(2):
+            d = core.target[i, :2] - core.pos[i, :2]
+            rel = math.radians(report.angle_deg) - math.atan2(d[1], d[0])
+            assert np.allclose(block[i, -3:], [report.speed_ms / 13.4, math.cos(rel), math.sin(rel)], atol=1e-5)
+            assert core.forecast.fields[i] is sc.plan_field and core.fields[i] is sc.field
+    finally:
+        env.close()
+    import pytest
+
+    with pytest.raises(ValueError, match="plan_field"):
+        scenario_env([Scenario(lay, field=sc.field)], 1, seed=1, forecast=ForecastConfig(enabled=True))
