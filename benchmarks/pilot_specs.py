@@ -66,15 +66,12 @@ def parse_map_planner(spec: str) -> tuple[str, str, bool]:
 def parse_forecast_error(text: str) -> tuple[float, float]:
     """``"10,15"`` (``--forecast-error DEG,PCT``) -> (10.0, 15.0): the weather report's inlet is off by DEG degrees
     of direction and PCT percent of speed; raises ValueError naming the flag."""
-    parts = text.split(",")
+    from sim_server.forecast import parse_forecast_error as parse
+
     try:
-        deg, pct = (float(p) for p in parts) if len(parts) == 2 else (None, None)
-    except ValueError:
-        deg = pct = None
-    if deg is None or pct is None or not (0.0 <= deg <= 180.0 and 0.0 <= pct < 100.0):
-        raise ValueError(f"--forecast-error {text!r}: expected DEG,PCT with 0 <= DEG <= 180 and 0 <= PCT < 100, "
-                         "e.g. 10,15")
-    return deg, pct
+        return parse(text)
+    except ValueError as e:
+        raise ValueError(f"--forecast-error: {e}") from None
 
 
 def forecast_winds(cases: list[FlightCase], error: tuple[float, float], seed: int) -> list[Any]:

@@ -45,6 +45,7 @@ class EvalConfig:
     perception: str | None = None
     workers: int = 1
     device: str = "cpu"
+    forecast_error: str | None = None
 
     def __post_init__(self) -> None:
         from protocol.device import device_problem

@@ -63,6 +63,18 @@ Forecaster = Callable[[Layout, WindCondition], "WindField | None"]
 """``forecaster(layout, reported_inlet) -> WindField`` (None: still air)."""
 
 
+def parse_forecast_error(text: str) -> tuple[float, float]:
+    """``"10,15"`` (``--forecast-error DEG,PCT``) -> (10.0, 15.0); raises ValueError saying what is expected."""
+    parts = text.split(",")
+    try:
+        deg, pct = (float(p) for p in parts) if len(parts) == 2 else (float("nan"), float("nan"))
+    except ValueError:
+        deg = pct = float("nan")
+    if not (0.0 <= deg <= 180.0 and 0.0 <= pct < 100.0):
+        raise ValueError(f"expected DEG,PCT with 0 <= DEG <= 180 and 0 <= PCT < 100 (e.g. 10,15), got {text!r}")
+    return deg, pct
+
+
 def report_inlet(wind: WindCondition, signs: np.ndarray, error_deg: float, error_pct: float) -> WindCondition:
     """The weather report of inlet ``wind``: direction off by ``signs[0] * error_deg``, speed by
     ``signs[1] * error_pct`` percent (signs +-1); the inlet itself for (0, 0)."""

@@ -61,6 +61,8 @@ HELPS = {
                   "camera's image (camera, the paper's sensing; ~10x slower); default: what the checkpoint was "
                   "trained with",
     "workers": "simulator worker processes (> 1 only with a local wind: --wind none|uniform or --wind-field)",
+    "forecast_error": "DEG,PCT: for a pilot that reads the forecast, the weather report's inlet error (direction in "
+                      "deg, speed in %%, signs drawn per episode); default: the checkpoint's training setting",
     "device": "where the policy runs (auto, cpu, cuda or cuda:N; the simulator stays on the CPU); cpu gives the "
               "same figures on every machine, and the 87-value network at these batch sizes is no faster on a GPU",
 }
@@ -106,16 +108,6 @@ def check_checkpoint(path: str) -> None:
         if b"train_config" not in blob or b"actor_state_dict" not in blob:
             raise InputError(f"--checkpoint {p}: a torch file, but not a policy written by trainer.train (no "
                              f"train_config; a wind surrogate checkpoint?); {hint}")
-    from trainer.checkpoint_peek import PeekError, peek_checkpoint
-
-    try:
-        fc = (peek_checkpoint(p).get("train_config") or {}).get("forecast") or {}
-    except PeekError:
-        return
-    if fc.get("enabled"):
-        raise InputError(f"--checkpoint {p}: a pilot of the forecast observation (it reads the wind server's "
-                         "forecast beside the 87 values); trainer.evaluate flies paper-87 pilots only so far: "
-                         "nothing is flown without its forecast")
 
 
 def check_wind_field(path: str) -> None:
@@ -198,3 +190,43 @@ def validate_inputs(args: EvalConfig) -> None:
             raise InputError(f"--layout {e}") from None
     if args.wind_field is not None:
         check_wind_field(args.wind_field)
+    check_forecast(args)
+
+
+def reads_forecast(checkpoint: str) -> bool:
+    """Whether a policy checkpoint reads the forecast observation (its saved TrainConfig.forecast), without torch."""
+    from trainer.checkpoint_peek import PeekError, peek_checkpoint
+
+    try:
+        return bool(((peek_checkpoint(checkpoint).get("train_config") or {}).get("forecast") or {}).get("enabled"))
+    except PeekError:
+        return False
+
+
+def check_forecast(args: EvalConfig) -> None:
+    """A forecast pilot gets its forecast from the wind server for the weather report of the inlet it flies: the
+    inlet must be known (a --wind-field names it in its meta_json) and one simulator process asks for it."""
+    from sim_server.forecast import parse_forecast_error
+
+    if args.forecast_error is not None:
+        try:
+            parse_forecast_error(args.forecast_error)
+        except ValueError as e:
+            raise InputError(f"--forecast-error {e}") from None
+    forecast = args.pilot != "expert" and reads_forecast(args.checkpoint)
+    if args.forecast_error is not None and not forecast:
+        raise InputError(f"--forecast-error: {args.checkpoint} reads no forecast (a paper-87 pilot); drop the flag")
+    if not forecast:
+        return
+    if args.pilot == "hybrid":
+        raise InputError("--pilot hybrid: a forecast-reading pilot flies alone; use --pilot policy")
+    if args.workers > 1:
+        raise InputError(f"--workers {args.workers}: a forecast pilot's forecast is asked from this process; use "
+                         "--workers 1")
+    if args.wind_field is not None:
+        from protocol.schemas import WindField
+
+        if WindField.from_npz(args.wind_field).wind is None:
+            raise InputError(f"--wind-field {args.wind_field}: names no inlet wind (meta_json angle_deg, speed_ms), "
+                             "so there is no weather report to forecast from; the pilot "
+                             f"{args.checkpoint} reads a forecast")

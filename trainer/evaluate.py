@@ -33,6 +33,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from flight.config import EvalConfig
+from sim_server.forecast import ForecastConfig, calm_forecaster
 from sim_server.outcomes import parse_outcomes
 from trainer.config import ShieldConfig, TrainConfig, save_json_atomic
 from trainer.curriculum import PHASE4_CYCLE
@@ -62,6 +63,21 @@ def resolve(cfg: EvalConfig) -> EvalConfig:
                                else "oracle")
 
 
+def eval_forecast(cfg: EvalConfig) -> ForecastConfig:
+    """The forecast observation the evaluated pilot reads: its checkpoint's, with ``--forecast-error`` if given
+    (disabled for the planner and for paper-87 pilots)."""
+    from sim_server.forecast import parse_forecast_error
+    from trainer.pilots import trained_forecast
+
+    if cfg.pilot == "expert":
+        return ForecastConfig()
+    fc = trained_forecast(cfg.checkpoint)
+    if fc.enabled and cfg.forecast_error is not None:
+        deg, pct = parse_forecast_error(cfg.forecast_error)
+        fc = dataclasses.replace(fc, error_deg=deg, error_pct=pct)
+    return fc
+
+
 def evaluate(cfg: EvalConfig) -> dict[str, Any]:
     """Fly the episodes of ``cfg``; ``validate_inputs`` runs first, before anything heavy."""
     validate_inputs(cfg)
@@ -88,7 +104,12 @@ def evaluate(cfg: EvalConfig) -> dict[str, Any]:
     train_cfg: TrainConfig | None = None
     shield: ShieldConfig | None = None
     bar = tqdm(total=cfg.episodes, desc="evaluate", unit="ep", file=sys.stderr)
+    forecast, forecast_link = eval_forecast(cfg), None
     try:
+        if forecast.enabled and (cfg.wind_field is not None or cfg.wind == "uniform"):
+            # the pilot's forecast: the surrogate served for the weather report of the inlet flown
+            forecast_link = WindLink("surrogate", cfg.wind_endpoint, start_server=True,
+                                     log_path="runs/eval_wind_server.log", precision=cfg.wind_precision).open()
         if cfg.wind in ("surrogate", "analytic") and cfg.wind_field is None:
             link = WindLink(cfg.wind, cfg.wind_endpoint, start_server=True,
                             log_path="runs/eval_wind_server.log", precision=cfg.wind_precision).open()
@@ -117,12 +138,17 @@ def evaluate(cfg: EvalConfig) -> dict[str, Any]:
                 extra["perception"] = {"mode": cfg.perception}
             sim_cfg = make_sim_config(n_env, cfg.seed * 101 + m_idx,
                                       eval_task(mode, max_episode_s=cfg.max_episode_s), wind_source="none",
-                                      workers=min(cfg.workers, n_env), **extra)
+                                      workers=min(cfg.workers, n_env), forecast=forecast, **extra)
+            served = forecast_link or link
+            forecaster = None
+            if forecast.enabled:     # still air: every report is calm, nothing is asked
+                forecaster = served.forecaster() if served is not None else calm_forecaster
             # the first episode of every env (a failure drawn beside the successes, pick_plots), or all
             # episodes when only some outcomes are wanted
             budget = n_ep if plot_outcomes else (n_env if cfg.plots > 0 else 0)
             recs, tr, train_cfg, shield = fly_drawn(spec, sim_cfg, wind, n_ep, bar, plot_budget=budget,
-                                                    stochastic=cfg.stochastic, keep_scenarios=feasibility)
+                                                    stochastic=cfg.stochastic, keep_scenarios=feasibility,
+                                                    forecaster=forecaster)
             for r in recs:
                 r["wind_mode"] = mode
             for t in tr:
@@ -131,8 +157,9 @@ def evaluate(cfg: EvalConfig) -> dict[str, Any]:
             trajs += tr
     finally:
         bar.close()
-        if link is not None:
-            link.close()
+        for lk in (link, forecast_link):
+            if lk is not None:
+                lk.close()
     if feasibility:      # the planner replays every episode: which ones can be won at all
         from trainer.feasibility import planner_outcomes
 

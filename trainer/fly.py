@@ -75,14 +75,14 @@ def fly_scenarios(spec: PilotSpec, scenarios: list[Scenario], episodes_each: int
 
 
 def fly_drawn(spec: PilotSpec, sim_cfg: Any, wind: Any, n_episodes: int, progress: Progress, *, plot_budget: int = 0,
-              stochastic: bool = False, keep_scenarios: bool = False
+              stochastic: bool = False, keep_scenarios: bool = False, forecaster: Any = None
               ) -> tuple[list[dict[str, Any]], list[dict[str, Any]], TrainConfig | None, ShieldConfig]:
     """Fly ``spec`` through ``n_episodes`` that the env of ``sim_cfg`` (a ``SimConfig``) draws itself in ``wind``
     (a ``sim_server.wind.WindSource`` or None); returns (records, trajectories, the checkpoint's config, the
-    filter's config)."""
+    filter's config). ``forecaster``: the forecast observation's source when ``sim_cfg.forecast`` is on."""
     from sim_server.vec_env import DistrictVecEnv
 
-    env: Any = DistrictVecEnv(sim_cfg, wind=wind)
+    env: Any = DistrictVecEnv(sim_cfg, wind=wind, forecaster=forecaster)
     try:
         pilot, env, cfg, shield = make_pilot(spec, env)
         recs, trajs = fly_episodes(pilot, env, n_episodes, progress, plot_budget=plot_budget,

@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import math
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -20,6 +19,7 @@ from protocol.bounds import flag_parser, setting
 from protocol.cli import InputError, OneLineParser
 from protocol.config import DEFAULT_ENDPOINT, ENDPOINT_EXPECTED, endpoint_problem
 from protocol.device import DEVICE_EXPECTED, DeviceError, device_problem, is_cuda, resolve_device
+from sim_server.forecast import parse_forecast_error
 from trainer.checkpoint_peek import LATEST, PeekError, peek_checkpoint
 from trainer.config import (
     TRANSFERS,
@@ -76,14 +76,10 @@ class TrainPlan:
 
 
 def _forecast_error(text: str) -> tuple[float, float]:
-    parts = text.split(",")
     try:
-        deg, pct = (float(p) for p in parts) if len(parts) == 2 else (math.nan, math.nan)
-    except ValueError:
-        deg = pct = math.nan
-    if not (0.0 <= deg <= 180.0 and 0.0 <= pct < 100.0):
-        raise argparse.ArgumentTypeError(f"expected DEG,PCT with 0 <= DEG <= 180 and 0 <= PCT < 100, got {text!r}")
-    return deg, pct
+        return parse_forecast_error(text)
+    except ValueError as e:
+        raise argparse.ArgumentTypeError(str(e)) from None
 
 
 def build_parser(prog: str = PROG) -> argparse.ArgumentParser:

@@ -32,8 +32,9 @@ def test_same_flags_defaults_and_choices_as_before() -> None:
     assert not missing, f"flags lost: {missing}"
     assert {f: now[f] for f in BEFORE} == BEFORE
     # a bool field also gets its --no- form; --device came later (where the policy runs, default the CPU)
-    assert set(now) - set(BEFORE) <= {"--no-stochastic", "--device"}
-    assert now["--device"] == ("cpu", None)
+    # and --forecast-error (a forecast-reading pilot's weather-report error; default: the checkpoint's)
+    assert set(now) - set(BEFORE) <= {"--no-stochastic", "--device", "--forecast-error"}
+    assert now["--device"] == ("cpu", None) and now["--forecast-error"] == (None, None)
 
 
 def test_the_parsed_config_is_the_dataclass() -> None:

@@ -37,10 +37,28 @@ def test_a_forecast_pilot_trains_in_served_wind_and_records_its_observation(tmp_
     width = OBS_DIM + ForecastConfig().dim
     assert ck["actor_state_dict"]["obs_normalizer._mean"].shape[-1] == width == 469
     assert ck["critic_state_dict"]["obs_normalizer._mean"].shape[-1] == width
-    p = subprocess.run([sys.executable, "-m", "trainer.evaluate", "--checkpoint", str(run / "latest.pt"),
-                        "--episodes", "2"], cwd=REPO, capture_output=True, text=True, timeout=60)
-    lines = p.stderr.strip().splitlines()
-    assert p.returncode == 2 and len(lines) == 1 and "forecast observation" in lines[0], p.stderr
+    ck_path = str(run / "latest.pt")
+    # trainer.evaluate flies it with the served forecast of each episode's weather report
+    out = tmp_path / "eval"
+    p = subprocess.run([sys.executable, "-m", "trainer.evaluate", "--checkpoint", ck_path, "--episodes", "5",
+                        "--num-envs", "5", "--wind", "analytic", "--no-feasibility", "--plots", "0", "--out", str(out),
+                        "--forecast-error", "20,25", "--wind-endpoint", f"tcp/127.0.0.1:{_port()}"],
+                       cwd=REPO, capture_output=True, text=True, timeout=300)
+    assert p.returncode == 0, p.stderr[-2000:]
+    res = json.loads(p.stdout.strip().splitlines()[-1])
+    assert res["episodes"] == 5
+    assert json.loads((out / "eval.json").read_text())["args"]["forecast_error"] == "20,25"
+    # a forecast it cannot be given is refused in one line, nothing flown: a field file that names no inlet
+    import numpy as np
+
+    bare = tmp_path / "bare.npz"
+    np.savez(bare, Ux=np.ones((8, 8), np.float32), Uy=np.zeros((8, 8), np.float32), dx_m=np.float64(914.4 / 8))
+    for extra, words in ((["--wind-field", str(bare)], "names no inlet wind"), (["--workers", "2", "--wind", "none"],
+                         "--workers 2"), (["--pilot", "hybrid"], "flies alone")):
+        p = subprocess.run([sys.executable, "-m", "trainer.evaluate", "--checkpoint", ck_path, "--episodes", "2",
+                            *extra], cwd=REPO, capture_output=True, text=True, timeout=60)
+        lines = p.stderr.strip().splitlines()
+        assert p.returncode == 2 and len(lines) == 1 and words in lines[0], (extra, p.stderr)
 
 
 def test_a_paper_run_keeps_the_87_values(tmp_path: Path) -> None:
