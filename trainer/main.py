@@ -11,32 +11,13 @@ from __future__ import annotations
 
 import sys
 
-from protocol.cli import InputError, exit_code, report
-from trainer.checkpoint_peek import LATEST
-from trainer.train_cli import default_run_dir, parse_args, plan_run
+from trainer.train import main as train_main
 
 PROG = "python -m trainer.main"
 
 
 def main(argv: list[str] | None = None) -> int:
-    argv = list(sys.argv[1:] if argv is None else argv)
-    try:
-        args = parse_args(argv, prog=PROG)
-        run_dir = default_run_dir(args)
-        if not (args.resume or args.resume_from) and (run_dir / LATEST).is_file():
-            args.resume = True
-            if not args.check_args:
-                print(f"{run_dir / LATEST} exists: resuming it")
-        plan = plan_run(args)
-    except SystemExit as e:          # argparse: --help (0) or its one-line error (2)
-        return exit_code(e)
-    except InputError as e:
-        return report(e)
-    if args.check_args:
-        return 0
-    from trainer.train import run  # torch, rsl-rl and the simulator load from here on
-
-    return run(plan)
+    return train_main(argv, prog=PROG, auto_resume=True)
 
 
 if __name__ == "__main__":

@@ -30,7 +30,7 @@ from trainer.checkpoint_peek import LATEST
 from trainer.config import TrainConfig, save_json_atomic
 from trainer.curriculum import phase_needs_wind, task_for_phase
 from trainer.envs import WindLink, make_env, make_sim_config, repo_root
-from trainer.train_cli import POLICY_PATH, RunOptions, TrainPlan, parse_args, plan_run
+from trainer.train_cli import POLICY_PATH, PROG, RunOptions, TrainPlan, default_run_dir, parse_args, plan_run
 
 # torch, rsl-rl and the simulator load in run(), after the command line and its files have been checked
 if TYPE_CHECKING:
@@ -313,10 +313,15 @@ def _sim_task(task: Any, cfg: TrainConfig) -> Any:
     return sim_task(task, cfg.sim_overrides.get("task_max_episode_s"))
 
 
-def main(argv: list[str] | None = None) -> int:
-    """Parse and check every flag and input file (no torch yet), then train; a bad one: one line, exit 2."""
+def main(argv: list[str] | None = None, prog: str = PROG, auto_resume: bool = False) -> int:
+    """Parse and check every flag and input file (no torch yet), then train; a bad one: one line, exit 2.
+    ``auto_resume`` (``trainer.main``): a run directory that holds a checkpoint is resumed."""
     try:
-        args = parse_args(argv)
+        args = parse_args(argv, prog=prog)
+        if auto_resume and not (args.resume or args.resume_from) and (default_run_dir(args) / LATEST).is_file():
+            args.resume = True
+            if not args.check_args:
+                print(f"{default_run_dir(args) / LATEST} exists: resuming it")
         plan = plan_run(args)
     except SystemExit as e:          # argparse: --help (0) or its one-line error (2)
         return exit_code(e)
