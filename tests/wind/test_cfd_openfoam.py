@@ -13,22 +13,16 @@ import numpy as np
 import pytest
 
 from protocol.layout import Layout, random_layout
+from tests.wind.openfoam_mark import OPENFOAM
 from wind_server.cfd.case import run_case
 from wind_server.cfd.config import CfdConfig
 from wind_server.cfd.generate import layout_json_ft, wind_angle_for_seed
 from wind_server.cfd.mesh import solid_mask
-from wind_server.cfd.runner import CfdError, OpenFoamMissingError, check_openfoam
+from wind_server.cfd.runner import CfdError
 
 REPO = Path(__file__).resolve().parents[2]
 
-try:
-    check_openfoam()
-    HAVE_FOAM = True
-except OpenFoamMissingError:
-    HAVE_FOAM = False
-
-pytestmark = [pytest.mark.openfoam,
-              pytest.mark.skipif(not HAVE_FOAM, reason="OpenFOAM not installed (apt-get install -y openfoam)")]
+pytestmark = OPENFOAM
 
 SEED = 7  # outside the shared seeds 1000-1044
 N = 32

@@ -14,18 +14,12 @@ from pathlib import Path
 
 import pytest
 
+from tests.wind.openfoam_mark import OPENFOAM
 from wind_server.cfd.config import CfdConfig
-from wind_server.cfd.runner import OpenFoamMissingError, check_openfoam
 from wind_server.cfd.sweep import SWEEP_LOG, CaseJob, SweepConfig, run_sweep
 
 REPO = Path(__file__).resolve().parents[2]
-try:
-    check_openfoam()
-    HAVE_FOAM = True
-except OpenFoamMissingError:
-    HAVE_FOAM = False
-pytestmark = [pytest.mark.openfoam,
-              pytest.mark.skipif(not HAVE_FOAM, reason="OpenFOAM not installed (apt-get install -y openfoam)")]
+pytestmark = OPENFOAM
 
 CFG = CfdConfig(n=32, steps_scale=0.2)
 
