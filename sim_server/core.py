@@ -45,7 +45,8 @@ class DistrictCore:
             if forecaster is None:
                 raise ValueError("SimConfig.forecast.enabled: pass forecaster= (the wind server's surrogate for the "
                                  "reported inlet: sim_server.forecast.ServedForecaster(WindClient(...)))")
-            self.forecast = ForecastState(cfg.forecast, n, forecaster, cfg.seed, cfg.wind_grid_n)
+            self.forecast = ForecastState(cfg.forecast, n, forecaster, cfg.seed, cfg.wind_grid_n,
+                                          cfg.drone.top_airspeed_ms, cfg.drone.max_climb_ms)
         self.rng = np.random.default_rng(cfg.seed)
         self.fm = ForceModel(cfg.drone)
         self.pool: CfdPool | None = CfdPool(cfg.cfd_pool_file, cfg.cfd_pool_symmetries) if cfg.cfd_pool_file else None

@@ -13,6 +13,9 @@ Index range (P = ``patch_cells``, H = ``history_steps``) | content | normalisati
               | else 0                                                                                          |
 3P^2 .. 3P^2+2H-1 | the felt wind: the wind drift of the last H control steps (newest first), target frame        | / top airspeed
 3P^2+2H .. +2 | the weather report: inlet speed, and the report's direction (cos, sin) in the target frame       | / top airspeed, 1
++3 .. +P^2+7  | (``route``) the cost-to-go to the target, planned in the forecast and the map, at the patch      | see
+              | points relative to the drone's; the plan's look-ahead direction (x', y'); the plan's command     | forecast_route.py
+              | (the map planner's action: airspeed x, y, climb, the simulator's action frame)                   |
 
 The report is the true inlet off by ``error_deg`` of direction and ``error_pct`` of speed, the signs drawn per
 episode from a seeded stream of its own (``report_inlet``; the same rule as ``benchmarks.pilot_specs``), so a
@@ -44,11 +47,13 @@ class ForecastConfig:
     history_steps: int = 8           # H: felt-wind samples (1.6 s at 5 Hz)
     error_deg: float = 10.0          # the weather report's direction error (+- this, sign drawn per episode)
     error_pct: float = 15.0          # and speed error, percent
+    route: bool = True               # the route block: cost-to-go patch and look-ahead, planned in the forecast
+    route_cell_m: float = 4.0        # its planning grid (the map planner's, trainer/expert.py)
 
     def __post_init__(self) -> None:
         if self.patch_cells < 1 or self.patch_cells % 2 == 0:
             raise ValueError(f"ForecastConfig.patch_cells: need an odd number >= 1, got {self.patch_cells}")
-        if not self.cell_m > 0 or self.history_steps < 1:
+        if not self.cell_m > 0 or self.history_steps < 1 or not self.route_cell_m > 0:
             raise ValueError(f"ForecastConfig: need cell_m > 0 and history_steps >= 1, got {self}")
         if not (0.0 <= self.error_deg <= 180.0 and 0.0 <= self.error_pct < 100.0):
             raise ValueError(f"ForecastConfig: need 0 <= error_deg <= 180 and 0 <= error_pct < 100, got {self}")
@@ -56,7 +61,7 @@ class ForecastConfig:
     @property
     def dim(self) -> int:
         p2 = self.patch_cells ** 2
-        return 3 * p2 + 2 * self.history_steps + 3
+        return 3 * p2 + 2 * self.history_steps + 3 + (p2 + 5 if self.route else 0)
 
 
 Forecaster = Callable[[Layout, WindCondition], "WindField | None"]
@@ -161,7 +166,10 @@ class ForecastState:
     ``install(i, layout, wind)`` at each new episode (draws the report, asks the forecaster, clears the history);
     ``push(drift_ms)`` after each control step."""
 
-    def __init__(self, cfg: ForecastConfig, num_envs: int, forecaster: Forecaster, seed: int, grid_n: int) -> None:
+    def __init__(self, cfg: ForecastConfig, num_envs: int, forecaster: Forecaster, seed: int, grid_n: int,
+                 top_speed_ms: float, max_climb_ms: float) -> None:
+        from sim_server.forecast_route import RouteGuide
+        from sim_server.route import RouteConfig
         from sim_server.wind import WindGrid
 
         self.cfg, self.n, self.forecaster = cfg, int(num_envs), forecaster
@@ -171,6 +179,8 @@ class ForecastState:
         self.fields: list[WindField | None] = [None] * self.n
         self.history = np.zeros((self.n, cfg.history_steps, 2))
         self.ox, self.oy = patch_offsets(cfg)
+        self.route = (RouteGuide(self.n, RouteConfig(cell_m=cfg.route_cell_m), top_speed_ms, max_climb_ms)
+                      if cfg.route else None)
 
     def install(self, i: int, layout: Layout, wind: WindCondition) -> None:
         signs = self.rng.choice([-1.0, 1.0], size=2)
@@ -181,6 +191,9 @@ class ForecastState:
         self.reports[i], self.fields[i] = rep, field
         self.grid.set_field(i, field, layout.district_size_m)
         self.history[i] = 0.0
+        if self.route is not None:
+            self.route.set_scene(i, layout.buildings_m, layout.district_size_m,
+                                 None if field is None else field.ux, None if field is None else field.uy)
 
     def push(self, drift_ms: np.ndarray) -> None:
         """Add this step's wind drift (N, 3) world frame (x, y used) as the newest sample."""
@@ -204,7 +217,12 @@ class ForecastState:
             if r is not None and r.speed_ms > 0.0:
                 rep[i] = (r.speed_ms, np.cos(np.radians(r.angle_deg)), np.sin(np.radians(r.angle_deg)))
         rc, rs = to_target_frame(rep[:, 1], rep[:, 2], heading)
-        block = np.concatenate([u_t / top_speed_ms, v_t / top_speed_ms, occ,
-                                np.stack([hx, hy], axis=2).reshape(self.n, -1) / top_speed_ms,
-                                np.stack([rep[:, 0] / top_speed_ms, rc, rs], axis=1)], axis=1)
-        return block.astype(np.float32)
+        parts = [u_t / top_speed_ms, v_t / top_speed_ms, occ,
+                 np.stack([hx, hy], axis=2).reshape(self.n, -1) / top_speed_ms,
+                 np.stack([rep[:, 0] / top_speed_ms, rc, rs], axis=1)]
+        if self.route is not None:
+            radius_m = (self.cfg.patch_cells - 1) / 2 * self.cfg.cell_m or self.cfg.cell_m
+            wx, wy = self.grid.sample_many(pos_m[:, :1], pos_m[:, 1:2])      # the forecast at the drone
+            parts += list(self.route.observe(px, py, pos_m, target_m, size_m, heading, radius_m,
+                                             np.concatenate([wx, wy], axis=1), rects, valid))
+        return np.concatenate(parts, axis=1).astype(np.float32)

@@ -301,6 +301,7 @@ class TrainConfig:
 
 # keys added after configs were first saved: a JSON without them was written before the feature existed
 _ABSENT_MEANS: dict[str, dict[str, Any]] = {
+    "ForecastConfig": {"route": False},
     "ModelConfig": {"box_features": False, "edge_features": False},
     "TrainConfig": {"imitation": ImitationConfig(iterations=0), "shield": ShieldConfig(enabled=False),
                     "overlap_update": False},

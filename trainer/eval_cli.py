@@ -27,7 +27,7 @@ from flight.config import (
 )
 from protocol.cli import OneLineParser
 from protocol.dataclass_cli import add_dataclass_args, dataclass_from_args
-from protocol.layout import DISTRICT_SIZE_M
+from protocol.layout import DISTRICT_SIZE_M, WindCondition
 from sim_server.outcomes import parse_outcomes
 
 HELPS = {
@@ -203,6 +203,18 @@ def reads_forecast(checkpoint: str) -> bool:
         return False
 
 
+def field_inlet(wind_field: str, layout: str | None) -> WindCondition | None:
+    """The inlet wind a field file was made for: its ``meta_json`` (``angle_deg``, ``speed_ms``), else the
+    ``wind`` of the layout JSON flown with it, else None."""
+    from protocol.layout import load_layout_file
+    from protocol.schemas import WindField
+
+    w = WindField.from_npz(wind_field).wind
+    if w is None and layout is not None:
+        w = load_layout_file(layout)[1]
+    return w
+
+
 def check_forecast(args: EvalConfig) -> None:
     """A forecast pilot gets its forecast from the wind server for the weather report of the inlet it flies: the
     inlet must be known (a --wind-field names it in its meta_json) and one simulator process asks for it."""
@@ -224,9 +236,7 @@ def check_forecast(args: EvalConfig) -> None:
         raise InputError(f"--workers {args.workers}: a forecast pilot's forecast is asked from this process; use "
                          "--workers 1")
     if args.wind_field is not None:
-        from protocol.schemas import WindField
-
-        if WindField.from_npz(args.wind_field).wind is None:
-            raise InputError(f"--wind-field {args.wind_field}: names no inlet wind (meta_json angle_deg, speed_ms), "
-                             "so there is no weather report to forecast from; the pilot "
-                             f"{args.checkpoint} reads a forecast")
+        if field_inlet(args.wind_field, args.layout) is None:
+            raise InputError(f"--wind-field {args.wind_field}: names no inlet wind (meta_json angle_deg, speed_ms; "
+                             "nor has the --layout JSON a 'wind'), so there is no weather report to forecast from; "
+                             f"the pilot {args.checkpoint} reads a forecast")

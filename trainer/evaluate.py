@@ -42,6 +42,7 @@ from trainer.eval_summary import by_inlet_speed, pick_plots, split_episodes, sum
 from trainer.pilots import PilotSpec, pilot_shield, trained_perception
 
 if TYPE_CHECKING:   # torch, the simulator and matplotlib load only once the inputs are checked (eval_cli)
+    from protocol.schemas import WindField
     from sim_server.wind import WindSource
 
 EVAL_LAYOUT_SEED0 = 1_000_000_000
@@ -76,6 +77,20 @@ def eval_forecast(cfg: EvalConfig) -> ForecastConfig:
         deg, pct = parse_forecast_error(cfg.forecast_error)
         fc = dataclasses.replace(fc, error_deg=deg, error_pct=pct)
     return fc
+
+
+def _field_with_inlet(cfg: EvalConfig) -> WindField:
+    """The ``--wind-field`` file, its inlet named from the layout JSON's ``wind`` when its meta_json has none."""
+    from protocol.schemas import WindField
+    from trainer.eval_cli import field_inlet
+
+    assert cfg.wind_field is not None
+    field = WindField.from_npz(cfg.wind_field)
+    if field.wind is None:
+        inlet = field_inlet(cfg.wind_field, cfg.layout)
+        if inlet is not None:
+            field = dataclasses.replace(field, wind=inlet)
+    return field
 
 
 def evaluate(cfg: EvalConfig) -> dict[str, Any]:
@@ -125,7 +140,7 @@ def evaluate(cfg: EvalConfig) -> dict[str, Any]:
             wind: WindSource | None
             if cfg.wind_field is not None:
                 from sim_server.wind import FieldFileWind
-                wind = FieldFileWind(cfg.wind_field) if mode != "none" else None
+                wind = FieldFileWind(_field_with_inlet(cfg)) if mode != "none" else None
             elif link is not None:
                 wind = link.source(prefetch=True)
             else:

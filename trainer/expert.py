@@ -26,12 +26,11 @@ from collections.abc import Sequence
 from dataclasses import dataclass, replace
 from typing import Any
 
-import cv2
 import numpy as np
-from scipy.sparse import coo_matrix
-from scipy.sparse.csgraph import dijkstra
 
-_NEIGHBOURS = ((1, 0), (0, 1), (1, 1), (1, -1))   # each undirected edge once (di, dj)
+from sim_server.route import RouteConfig, cell_of, ground_speed, plan_to, route_command, route_graph, wall_push
+
+__all__ = ["LOCAL_WINDS", "ExpertConfig", "PlanningExpert", "ground_speed"]
 
 
 @dataclass(frozen=True)
@@ -51,17 +50,6 @@ class ExpertConfig:
     arrive_radius_m: float = 30.0       # slow down linearly inside this distance to the target
     climb_gain_per_s: float = 0.6       # climb command = gain x altitude error, m/s
     cache_plans: int = 256
-
-
-def ground_speed(ux: np.ndarray | float, uy: np.ndarray | float, wx: np.ndarray, wy: np.ndarray,
-                 top_ms: float) -> np.ndarray:
-    """Best ground speed (m/s) along the unit direction (ux, uy) in wind (wx, wy) with airspeed <= ``top_ms``:
-    the positive root of |v u - w| = top, i.e. v = u.w + sqrt(top^2 - |w|^2 + (u.w)^2); 0 where the drone
-    cannot make headway along u (cross/head wind too strong)."""
-    along = ux * wx + uy * wy
-    disc = top_ms ** 2 - (wx * wx + wy * wy) + along * along
-    v = along + np.sqrt(np.maximum(disc, 0.0))
-    return np.where(disc >= 0.0, np.maximum(v, 0.0), 0.0)
 
 
 LOCAL_WINDS = ("truth", "plan", "drift")
@@ -133,8 +121,13 @@ class PlanningExpert:
         self._scene_id[changed] = st.scene_id[changed]
 
     # ------------------------------------------------------------------ planning
-    def _grid(self, size_m: float) -> int:
-        return int(np.ceil(size_m / self.cfg.cell_m))
+    @property
+    def route_cfg(self) -> RouteConfig:
+        """The route grid's share of :class:`ExpertConfig` (``sim_server/route.py``)."""
+        c = self.cfg
+        return RouteConfig(c.cell_m, c.clearance_hard_m, c.clearance_soft_m, c.soft_cost, c.edge_clearance_m,
+                           c.lookahead_m, c.repel_radius_m, c.repel_gain, c.cruise_frac, c.turn_slow_frac,
+                           c.arrive_radius_m, c.climb_gain_per_s)
 
     def _graph(self, env_id: int) -> tuple[Any, np.ndarray, int]:
         """(reversed cost graph, blocked mask (g, g) [iy, ix], g) of env ``env_id``'s layout and wind field.
@@ -147,55 +140,15 @@ class PlanningExpert:
         if key in self._graphs:
             self._graphs.move_to_end(key)
             return self._graphs[key]
-        c = self.cfg
-        size = float(sc.district_size_m)
-        g = self._grid(size)
-        cell = size / g
-        centres = (np.arange(g) + 0.5) * cell
-        free = np.ones((g, g), np.uint8)
-        for x0, y0, x1, y1 in sc.rects_m:   # per building at setup, not per step
-            free[np.ix_((centres >= y0) & (centres <= y1), (centres >= x0) & (centres <= x1))] = 0
-        dist = cv2.distanceTransform(free, cv2.DIST_L2, 5) * cell            # metres to the nearest building cell
-        edge = np.minimum.outer(np.minimum(centres, size - centres), np.minimum(centres, size - centres))
-        blocked = (dist < c.clearance_hard_m + 0.5 * cell).ravel()
-        close = np.clip(1.0 - dist / c.clearance_soft_m, 0.0, 1.0) ** 2
-        close_e = np.clip(1.0 - edge / c.edge_clearance_m, 0.0, 1.0) ** 2
-        w = (1.0 + c.soft_cost * np.maximum(close, close_e)).ravel()
-        if sc.wind_ux_ms is not None:
-            wx = cv2.resize(sc.wind_ux_ms, (g, g), interpolation=cv2.INTER_LINEAR).ravel()
-            wy = cv2.resize(sc.wind_uy_ms, (g, g), interpolation=cv2.INTER_LINEAR).ravel()
-        else:
-            wx = wy = np.zeros(g * g, np.float32)
-        idx = np.arange(g * g).reshape(g, g)
-        rows, cols, vals = [], [], []
-        for di, dj in _NEIGHBOURS:
-            a = idx[max(0, -di): g - max(0, di), max(0, -dj): g - max(0, dj)].ravel()
-            b = idx[max(0, di): g - max(0, -di), max(0, dj): g - max(0, -dj)].ravel()
-            ok = ~blocked[a] & ~blocked[b]
-            a, b = a[ok], b[ok]
-            length = cell * float(np.hypot(di, dj))
-            ux, uy = dj / np.hypot(di, dj), di / np.hypot(di, dj)
-            mx, my = 0.5 * (wx[a] + wx[b]), 0.5 * (wy[a] + wy[b])
-            factor = 0.5 * (w[a] + w[b])
-            for sgn, src, dst in ((1.0, a, b), (-1.0, b, a)):
-                vg = ground_speed(sgn * ux, sgn * uy, mx, my, self.top_ms)
-                rows.append(dst)
-                cols.append(src)
-                vals.append(length / np.maximum(vg, 0.3) * factor)
-        graph = coo_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
-                           shape=(g * g, g * g)).tocsr()
-        out = (graph, blocked.reshape(g, g), g)
+        out = route_graph(sc.rects_m, float(sc.district_size_m), sc.wind_ux_ms, sc.wind_uy_ms, self.top_ms,
+                          self.route_cfg)
         self._graphs[key] = out
         while len(self._graphs) > 64:
             self._graphs.popitem(last=False)
         return out
 
     def _cell_of(self, env_ids: np.ndarray, x_m: np.ndarray, y_m: np.ndarray) -> np.ndarray:
-        g = self._g
-        cell = self.state.district_size_m[env_ids] / g
-        ix = np.clip((x_m / cell).astype(np.int64), 0, g - 1)
-        iy = np.clip((y_m / cell).astype(np.int64), 0, g - 1)
-        return iy * g + ix
+        return cell_of(x_m, y_m, self.state.district_size_m[env_ids], self._g)
 
     def replan(self, env_ids: np.ndarray | None = None) -> None:
         """Plan for ``env_ids`` (default: every env whose layout or target changed since the last call)."""
@@ -215,13 +168,7 @@ class PlanningExpert:
                 continue
             pred = self._plans.get(key)
             if pred is None:
-                src = t_cell
-                if blocked.ravel()[src]:   # a target next to a wall: start from the nearest free cell
-                    free = np.flatnonzero(~blocked.ravel())
-                    ty, tx = divmod(src, g)
-                    src = int(free[np.argmin((free // g - ty) ** 2 + (free % g - tx) ** 2)])
-                _, p = dijkstra(graph, directed=True, indices=src, return_predecessors=True)
-                pred = np.where(p < 0, -1, p).astype(np.int32)
+                _, pred = plan_to(graph, blocked, t_cell)
                 self._plans[key] = pred
                 while len(self._plans) > self.cfg.cache_plans:
                     self._plans.popitem(last=False)
@@ -246,21 +193,9 @@ class PlanningExpert:
 
     def _repulsion(self, pos: np.ndarray) -> np.ndarray:
         """(N, 2) m/s push away from the nearest building face inside ``repel_radius_m``."""
-        c = self.cfg
-        r = self.rects
-        qx = np.clip(pos[:, 0:1], r[:, :, 0], r[:, :, 2])
-        qy = np.clip(pos[:, 1:2], r[:, :, 1], r[:, :, 3])
-        dx, dy = pos[:, 0:1] - qx, pos[:, 1:2] - qy
-        d = np.where(self.valid, np.hypot(dx, dy), np.inf)
-        k = np.argmin(d, axis=1)
-        rows = np.arange(self.n)
-        dk = d[rows, k]
-        size = self.state.district_size_m
-        edge = np.minimum(np.minimum(pos[:, 0], size - pos[:, 0]), np.minimum(pos[:, 1], size - pos[:, 1]))
-        self.wall_dist_m = np.minimum(dk, edge)      # the district edge counts as a wall
-        away = np.stack([dx[rows, k], dy[rows, k]], axis=1) / np.maximum(dk, 1e-6)[:, None]
-        push = c.repel_gain * self.top_ms * np.clip(1.0 - dk / c.repel_radius_m, 0.0, 1.0)
-        return away * push[:, None]
+        push, self.wall_dist_m = wall_push(pos, self.rects, self.valid, self.state.district_size_m, self.top_ms,
+                                           self.route_cfg)
+        return push
 
     # ------------------------------------------------------------------ acting
     def _local_wind(self, pos: np.ndarray, size_m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -291,47 +226,14 @@ class PlanningExpert:
         stale = self._stale()
         if stale.size:
             self.replan(stale)
-        st, c, g = self.state, self.cfg, self._g
+        st, g = self.state, self._g
         pred_all = self._pred
         if pred_all is None:
             raise RuntimeError("PlanningExpert.actions: no plan was made (the env has no envs: num_envs must be >= 1)")
-        n = self.n
-        rows = np.arange(n)
+        rows = np.arange(self.n)
         pos = st.pos_w_m
         cell_m = st.district_size_m / g
         cur = self._cell_of(rows, pos[:, 0], pos[:, 1])
-        hops = max(1, int(round(c.lookahead_m / float(cell_m.mean()))))
-        chain = [cur]
-        for _ in range(2 * hops):
-            nxt = pred_all[rows, chain[-1]]
-            chain.append(np.where(nxt < 0, chain[-1], nxt))
-        def centre(cidx: np.ndarray) -> np.ndarray:
-            iy, ix = np.divmod(cidx, g)
-            return np.stack([(ix + 0.5) * cell_m, (iy + 0.5) * cell_m], axis=1)
-        p1, p2 = centre(chain[hops]), centre(chain[2 * hops])
-        unreachable = (pred_all[rows, cur] < 0) & (chain[hops] == cur)
-        d_t = st.target_w_m[:, :2] - pos[:, :2]
-        dist_t = np.linalg.norm(d_t, axis=1)
-        near = dist_t < 2.0 * float(cell_m.mean())
-        aim = np.where((near | unreachable)[:, None], st.target_w_m[:, :2], p1)
-        v1 = aim - pos[:, :2]
-        n1 = np.linalg.norm(v1, axis=1, keepdims=True)
-        u1 = v1 / np.maximum(n1, 1e-6)
-        v2 = p2 - p1
-        u2 = v2 / np.maximum(np.linalg.norm(v2, axis=1, keepdims=True), 1e-6)
-        cos_turn = np.clip(np.sum(u1 * u2, axis=1), 0.0, 1.0)
-        speed = self.top_ms * c.cruise_frac * (c.turn_slow_frac + (1.0 - c.turn_slow_frac) * cos_turn)
-        speed = np.minimum(speed, self.top_ms * np.clip(dist_t / c.arrive_radius_m, 0.15, 1.0))
-        wx, wy = self._local_wind(pos, st.district_size_m)
-        vg_max = ground_speed(u1[:, 0], u1[:, 1], wx, wy, self.top_ms)
-        speed = np.minimum(speed, np.maximum(0.95 * vg_max, 0.0))
-        v_ground = u1 * speed[:, None] + self._repulsion(pos)
-        v_air = v_ground - np.stack([wx, wy], axis=1)
-        hopeless = vg_max <= 0.0          # the wind along the path beats the drone: full airspeed along it
-        v_air[hopeless] = u1[hopeless] * self.top_ms
-        a = np.empty((n, 3), np.float32)
-        a_xy = v_air / self.top_ms
-        norm = np.linalg.norm(a_xy, axis=1, keepdims=True)
-        a[:, :2] = a_xy / np.maximum(norm, 1.0)
-        a[:, 2] = np.clip(c.climb_gain_per_s * (st.target_w_m[:, 2] - pos[:, 2]) / self.climb_ms, -1.0, 1.0)
-        return a
+        return route_command(pos, st.target_w_m, pred_all, cur, g, cell_m,
+                             self._local_wind(pos, st.district_size_m), self._repulsion(pos), self.top_ms,
+                             self.climb_ms, self.route_cfg)

@@ -30,7 +30,16 @@ from trainer.checkpoint_peek import LATEST
 from trainer.config import TrainConfig, save_json_atomic
 from trainer.curriculum import phase_needs_wind, task_for_phase
 from trainer.envs import WindLink, make_env, make_sim_config, repo_root
-from trainer.train_cli import POLICY_PATH, PROG, RunOptions, TrainPlan, default_run_dir, parse_args, plan_run
+from trainer.train_cli import (
+    FORECAST_POLICY_PATH,
+    POLICY_PATH,
+    PROG,
+    RunOptions,
+    TrainPlan,
+    default_run_dir,
+    parse_args,
+    plan_run,
+)
 
 # torch, rsl-rl and the simulator load in run(), after the command line and its files have been checked
 if TYPE_CHECKING:
@@ -38,6 +47,14 @@ if TYPE_CHECKING:
     from sim_server.vec_env import DistrictVecEnv
     from trainer.runner import CurriculumRunner
     from trainer.shield import ShieldedEnv
+
+
+def training_time_s(metrics_path: Path) -> float:
+    """The training time (s) a run's metrics log records: collect + update over its iterations (0 without a log)."""
+    if not metrics_path.exists():
+        return 0.0
+    rows = [json.loads(x) for x in metrics_path.read_text().splitlines() if x.strip()]
+    return float(sum(r["collect_s"] + r["learn_s"] for r in rows))
 
 
 def export_policy(run_dir: Path, dest: str = POLICY_PATH) -> Path:
@@ -58,7 +75,7 @@ def export_policy(run_dir: Path, dest: str = POLICY_PATH) -> Path:
     if log.exists():
         rows = [json.loads(x) for x in log.read_text().splitlines() if x.strip()]
         meta["provenance"] = {
-            "training_compute_s": round(sum(r["collect_s"] + r["learn_s"] for r in rows), 1),
+            "training_compute_s": round(training_time_s(log), 1),
             "samples": len(rows) * meta["train_config"]["num_envs"] * meta["train_config"]["num_steps_per_env"],
             "machine": {"cpus": os.cpu_count(), "platform": platform.platform(), "torch": torch.__version__,
                         "device": "cpu", "torch_threads": meta["train_config"]["torch_threads"]},
@@ -179,7 +196,14 @@ def run(plan: TrainPlan) -> int:
             print(f"resume: dropped {dropped} metrics line(s) after the checkpoint's iteration (they run again)")
     t_start = time.monotonic()
     deadline = None if opts.max_minutes is None else t_start + 60.0 * opts.max_minutes
+    if opts.budget_minutes is not None:      # the run's budget: what its earlier parts spent counts
+        spent_s = training_time_s(run_dir / "metrics.jsonl")
+        print(f"budget: {spent_s / 60:.1f} of {opts.budget_minutes:g} training minutes spent", flush=True)
+        end = t_start + 60.0 * opts.budget_minutes - spent_s
+        deadline = end if deadline is None else min(deadline, end)
     remaining = opts.iterations
+    if opts.budget_minutes is not None and deadline is not None and deadline <= t_start:
+        remaining = 0                        # the budget is spent: nothing to train (an --export still exports)
     link: WindLink | None = None
     code = 0
     ckpt = resume_path
@@ -267,7 +291,7 @@ def run(plan: TrainPlan) -> int:
                           f"{runner.current_learning_iteration} (checkpoint {run_dir / LATEST})")
                     break
                 if deadline is not None and time.monotonic() > deadline:
-                    print(f"--max-minutes reached: stopped after iteration {runner.current_learning_iteration}; "
+                    print(f"--max-minutes / --budget-minutes reached: stopped after iteration {runner.current_learning_iteration}; "
                           f"continue with: python -m trainer.train --resume --run-dir {run_dir}")
                     break
                 if phase_needs_wind(runner.curriculum.phase) == phase_needs_wind(start_phase):
@@ -287,7 +311,7 @@ def run(plan: TrainPlan) -> int:
         if opts.quick and opts.iterations is None and (run_dir / INITIAL).exists() and code == 0:
             print(learning_check(run_dir, cfg))   # the full quick budget ran: how much did it learn?
         if opts.export:
-            print(f"exported {export_policy(run_dir)}")
+            print(f"exported {export_policy(run_dir, FORECAST_POLICY_PATH if cfg.forecast.enabled else POLICY_PATH)}")
     return code
 
 

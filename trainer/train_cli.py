@@ -35,6 +35,7 @@ from trainer.placement import SIM_WORKERS_EXPECTED, sim_workers_problem
 from trainer.train_checks import blame, check_cfd_pool, check_layout, check_run_dir, check_sim_overrides
 
 POLICY_PATH = "checkpoints/policy.pt"
+FORECAST_POLICY_PATH = "checkpoints/policy_forecast.pt"   # --export of a forecast-observation run
 PROG = "python -m trainer.train"
 
 
@@ -45,6 +46,9 @@ class RunOptions:
     iterations: int | None = setting(None, ge=1, help="iterations in this invocation (default: to the config's "
                                                       "max_iterations)")
     max_minutes: float | None = setting(None, gt=0, help="stop cleanly (checkpoint) after this long")
+    budget_minutes: float | None = setting(
+        None, gt=0, help="stop cleanly once the RUN's training time (collect + update, summed over the "
+                         "metrics log of every resumed part) reaches this: a resumed run continues the same budget")
     wind_endpoint: str = setting(DEFAULT_ENDPOINT, check=endpoint_problem, expect=ENDPOINT_EXPECTED,
                                  help="zenoh endpoint of the wind server")
     cfd_pool_fraction: float | None = setting(
@@ -53,7 +57,7 @@ class RunOptions:
     quick: bool = False                  # the quick setting: also save the untrained policy and run the check
     stop_at_phase: int | None = setting(None, ge=2, le=4, help="stop cleanly once the curriculum reaches it")
     progress: bool = True                # the tqdm bar
-    export: bool = False                 # copy the final checkpoint to POLICY_PATH
+    export: bool = False                 # copy the final checkpoint to POLICY_PATH (FORECAST_POLICY_PATH)
     device: str = setting("auto", check=device_problem, expect=DEVICE_EXPECTED,
                           help="where the learner runs (rsl-rl's PPO, the DAgger update, the policy in the "
                                "rollout): auto = the first GPU torch sees, else the CPU; the simulator stays on "
@@ -100,6 +104,8 @@ def build_parser(prog: str = PROG) -> argparse.ArgumentParser:
                     help="raise (or lower) the config's max_iterations, e.g. to continue a finished run")
     ap.add_argument("--max-minutes", type=flag_parser(RunOptions, "max_minutes"), default=None,
                     help="stop cleanly (checkpoint) after this long")
+    ap.add_argument("--budget-minutes", type=flag_parser(RunOptions, "budget_minutes"), default=None,
+                    help="stop cleanly once the run's training time, summed over its resumed parts, reaches this")
     ap.add_argument("--num-envs", type=flag_parser(TrainConfig, "num_envs"), default=None)
     ap.add_argument("--steps-per-env", type=flag_parser(TrainConfig, "num_steps_per_env"), default=None)
     ap.add_argument("--seed", type=flag_parser(TrainConfig, "seed"), default=None)
@@ -177,7 +183,8 @@ def plan_run(args: argparse.Namespace) -> TrainPlan:
             resolve_device(args.device)
         except DeviceError as e:
             raise InputError(str(e)) from None
-    opts = RunOptions(iterations=args.iterations, max_minutes=args.max_minutes, wind_endpoint=args.wind_endpoint,
+    opts = RunOptions(iterations=args.iterations, max_minutes=args.max_minutes, budget_minutes=args.budget_minutes,
+                      wind_endpoint=args.wind_endpoint,
                       cfd_pool_fraction=args.cfd_pool_fraction, quick=bool(args.quick),
                       stop_at_phase=args.stop_at_phase, progress=not args.no_progress, export=bool(args.export),
                       device=args.device, sim_workers=str(args.sim_workers).strip().lower())

@@ -46,7 +46,8 @@ def test_the_report_is_off_by_the_configured_error_and_exact_at_zero() -> None:
 
 def test_the_block_size_and_patch_layout() -> None:
     cfg = ForecastConfig(enabled=True)
-    assert cfg.dim == 3 * 121 + 2 * 8 + 3 == 382
+    assert cfg.dim == 4 * 121 + 2 * 8 + 3 + 5 == 508
+    assert ForecastConfig(route=False).dim == 3 * 121 + 2 * 8 + 3 == 382
     ox, oy = patch_offsets(ForecastConfig(patch_cells=3, cell_m=20.0))
     # row-major over y', then x': (-20,-20), (0,-20), (20,-20), (-20,0), ...
     assert ox.tolist() == [-20, 0, 20] * 3 and oy.tolist() == [-20] * 3 + [0] * 3 + [20] * 3
@@ -70,7 +71,7 @@ def test_occupancy_marks_footprints_and_the_outside_of_the_district() -> None:
 
 
 def test_a_uniform_forecast_reads_the_report_in_the_target_frame() -> None:
-    env = _env(ForecastConfig(enabled=True))
+    env = _env(ForecastConfig(enabled=True, route=False))
     try:
         obs = env.get_observations()
         core = env.core

@@ -35,9 +35,17 @@ def test_a_forecast_pilot_trains_in_served_wind_and_records_its_observation(tmp_
     assert cfg["forecast"]["enabled"] and (cfg["forecast"]["error_deg"], cfg["forecast"]["error_pct"]) == (20.0, 25.0)
     ck = torch.load(run / "latest.pt", weights_only=True)
     width = OBS_DIM + ForecastConfig().dim
-    assert ck["actor_state_dict"]["obs_normalizer._mean"].shape[-1] == width == 469
+    assert ck["actor_state_dict"]["obs_normalizer._mean"].shape[-1] == width == 595
     assert ck["critic_state_dict"]["obs_normalizer._mean"].shape[-1] == width
     ck_path = str(run / "latest.pt")
+    # a run's budget counts its earlier parts: resumed with less budget than its log spent, it trains nothing
+    from trainer.train import training_time_s
+
+    spent = training_time_s(run / "metrics.jsonl")
+    assert spent > 0
+    rc = train_main(["--run-dir", str(run), "--resume", "--budget-minutes", f"{spent / 120:.6f}", "--no-progress",
+                     "--wind-endpoint", f"tcp/127.0.0.1:{_port()}"])
+    assert rc == 0 and training_time_s(run / "metrics.jsonl") == spent
     # trainer.evaluate flies it with the served forecast of each episode's weather report
     out = tmp_path / "eval"
     p = subprocess.run([sys.executable, "-m", "trainer.evaluate", "--checkpoint", ck_path, "--episodes", "5",
@@ -93,7 +101,7 @@ def test_a_scenario_reads_its_own_forecast_never_the_flown_field() -> None:
         for i in range(2):
             d = core.target[i, :2] - core.pos[i, :2]
             rel = math.radians(report.angle_deg) - math.atan2(d[1], d[0])
-            assert np.allclose(block[i, -3:], [report.speed_ms / 13.4, math.cos(rel), math.sin(rel)], atol=1e-5)
+            assert np.allclose(block[i, 379:382], [report.speed_ms / 13.4, math.cos(rel), math.sin(rel)], atol=1e-5)
             assert core.forecast.fields[i] is sc.plan_field and core.fields[i] is sc.field
     finally:
         env.close()
@@ -101,3 +109,20 @@ def test_a_scenario_reads_its_own_forecast_never_the_flown_field() -> None:
 
     with pytest.raises(ValueError, match="plan_field"):
         scenario_env([Scenario(lay, field=sc.field)], 1, seed=1, forecast=ForecastConfig(enabled=True))
+
+
+def test_a_field_without_meta_takes_its_inlet_from_the_layout_json(tmp_path: Path) -> None:
+    """DESIGN.md: a forecast pilot's inlet is the npz's meta_json, or else the layout JSON's ``wind``."""
+    import numpy as np
+
+    from protocol.layout import WindCondition, random_layout
+    from trainer.eval_cli import field_inlet
+
+    bare = tmp_path / "bare.npz"
+    np.savez(bare, Ux=np.ones((8, 8), np.float32), Uy=np.zeros((8, 8), np.float32), dx_m=np.float64(914.4 / 8))
+    lay = random_layout(3)
+    with_wind, without = tmp_path / "w.json", tmp_path / "n.json"
+    with_wind.write_text(json.dumps(lay.to_json_dict(WindCondition(30.0, 9.0))))
+    without.write_text(json.dumps(lay.to_json_dict()))
+    assert field_inlet(str(bare), str(with_wind)) == WindCondition(30.0, 9.0)
+    assert field_inlet(str(bare), str(without)) is None and field_inlet(str(bare), None) is None
