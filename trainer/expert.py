@@ -34,21 +34,9 @@ __all__ = ["LOCAL_WINDS", "ExpertConfig", "PlanningExpert", "ground_speed"]
 
 
 @dataclass(frozen=True)
-class ExpertConfig:
-    """Planning-pilot settings (metres, m/s)."""
+class ExpertConfig(RouteConfig):
+    """Planning-pilot settings (metres, m/s): the route's (``sim_server.route.RouteConfig``) and the plan cache."""
 
-    cell_m: float = 4.0
-    clearance_hard_m: float = 2.0
-    clearance_soft_m: float = 12.0
-    soft_cost: float = 6.0
-    edge_clearance_m: float = 12.0      # the district edge counts as a wall (leaving it ends the episode)
-    lookahead_m: float = 16.0
-    repel_radius_m: float = 7.0         # inside this distance to a wall, push away from it
-    repel_gain: float = 1.0             # push at the wall, as a fraction of top speed
-    cruise_frac: float = 1.0            # of top airspeed, as ground speed
-    turn_slow_frac: float = 0.55        # ground-speed factor in a 90-degree turn (linear in the turn's cosine)
-    arrive_radius_m: float = 30.0       # slow down linearly inside this distance to the target
-    climb_gain_per_s: float = 0.6       # climb command = gain x altitude error, m/s
     cache_plans: int = 256
 
 
@@ -123,11 +111,8 @@ class PlanningExpert:
     # ------------------------------------------------------------------ planning
     @property
     def route_cfg(self) -> RouteConfig:
-        """The route grid's share of :class:`ExpertConfig` (``sim_server/route.py``)."""
-        c = self.cfg
-        return RouteConfig(c.cell_m, c.clearance_hard_m, c.clearance_soft_m, c.soft_cost, c.edge_clearance_m,
-                           c.lookahead_m, c.repel_radius_m, c.repel_gain, c.cruise_frac, c.turn_slow_frac,
-                           c.arrive_radius_m, c.climb_gain_per_s)
+        """The route settings (``sim_server/route.py``): the expert's config is one."""
+        return self.cfg
 
     def _graph(self, env_id: int) -> tuple[Any, np.ndarray, int]:
         """(reversed cost graph, blocked mask (g, g) [iy, ix], g) of env ``env_id``'s layout and wind field.
