@@ -30,7 +30,6 @@ from sim_server.route import (
     RouteConfig,
     cell_centres,
     follow,
-    grid_cells,
     plan_to,
     route_command,
     route_graph,
@@ -49,7 +48,9 @@ class RouteGuide:
         self.cache = int(cache)
         self._scene: list[tuple[np.ndarray, float, np.ndarray | None, np.ndarray | None, int] | None] = [None] * self.n
         self._serial = np.zeros(self.n, np.int64)
-        self._key: list[tuple[int, int] | None] = [None] * self.n   # (serial, target cell) of the plan held
+        self._size = np.zeros(self.n)                                  # district side of each env's scene, m
+        self._plan_serial = np.full(self.n, -1, np.int64)               # (serial, target cell) of the plan held
+        self._plan_cell = np.full(self.n, -1, np.int64)
         self._g = np.ones(self.n, np.int64)
         self._cost: np.ndarray = np.zeros((self.n, 1), np.float32)     # (N, g_max^2) filled cost-to-go, s
         self._pred: np.ndarray = np.full((self.n, 1), -1, np.int32)
@@ -67,6 +68,7 @@ class RouteGuide:
             parts += [np.asarray(ux_ms, np.float32), np.asarray(uy_ms, np.float32)]
         self._scene[i] = (np.asarray(rects_m, np.float64), float(size_m), ux_ms, uy_ms, content_key(*parts))
         self._serial[i] += 1
+        self._size[i] = float(size_m)
 
     def _graph(self, i: int) -> tuple[object, np.ndarray, int]:
         sc = self._scene[i]
@@ -106,25 +108,27 @@ class RouteGuide:
         return out
 
     def _refresh(self, target_m: np.ndarray) -> None:
-        """(Re)plan every env whose episode or target cell changed since its plan."""
-        for i in range(self.n):          # per env at a new episode or target only: Dijkstra per plan
-            sc = self._scene[i]
-            if sc is None:
-                raise RuntimeError(f"RouteGuide: env {i} has no scene; call set_scene at each new episode")
-            g = grid_cells(sc[1], self.cfg.cell_m)
-            cell = sc[1] / g
-            t = int(np.clip(int(target_m[i, 1] / cell), 0, g - 1) * g + np.clip(int(target_m[i, 0] / cell), 0, g - 1))
-            if self._key[i] == (int(self._serial[i]), t):
-                continue
-            filled, pred, near = self._plan(i, t)
-            if g * g > self._cost.shape[1]:
-                grow = g * g - self._cost.shape[1]
+        """(Re)plan every env whose episode or target cell changed since its plan (a Python loop over those
+        envs only: one Dijkstra each)."""
+        missing = [i for i in range(self.n) if self._scene[i] is None] if (self._size == 0).any() else []
+        if missing:
+            raise RuntimeError(f"RouteGuide: env {missing[0]} has no scene; call set_scene at each new episode")
+        g = np.ceil(self._size / self.cfg.cell_m).astype(np.int64)
+        cell = self._size / g
+        t = (np.clip((target_m[:, 1] / cell).astype(np.int64), 0, g - 1) * g
+             + np.clip((target_m[:, 0] / cell).astype(np.int64), 0, g - 1))
+        stale = np.flatnonzero((self._plan_serial != self._serial) | (self._plan_cell != t))
+        for i in stale.tolist():
+            gi = int(g[i])
+            filled, pred, near = self._plan(i, int(t[i]))
+            if gi * gi > self._cost.shape[1]:
+                grow = gi * gi - self._cost.shape[1]
                 self._cost = np.pad(self._cost, ((0, 0), (0, grow)))
                 self._pred = np.pad(self._pred, ((0, 0), (0, grow)), constant_values=-1)
                 self._near = np.pad(self._near, ((0, 0), (0, grow)))
-            self._cost[i, :g * g], self._pred[i, :g * g], self._near[i, :g * g] = filled, pred, near
-            self._g[i] = g
-            self._key[i] = (int(self._serial[i]), t)
+            self._cost[i, :gi * gi], self._pred[i, :gi * gi], self._near[i, :gi * gi] = filled, pred, near
+            self._g[i] = gi
+            self._plan_serial[i], self._plan_cell[i] = self._serial[i], t[i]
 
     def observe(self, px_m: np.ndarray, py_m: np.ndarray, pos_m: np.ndarray, target_m: np.ndarray,
                 size_m: np.ndarray, heading_rad: np.ndarray, patch_radius_m: float, wind_ms: np.ndarray,
