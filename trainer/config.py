@@ -16,6 +16,7 @@ from typing import Any
 from protocol.bounds import check_fields, setting
 from protocol.layout import INLET_SPEED_RANGE_MS
 from sim_server.forecast import FORECAST_KEY, ForecastConfig
+from sim_server.observation import OBS_DIM
 
 POLICY_CLASS = "trainer.model:PaperLSTMPolicy"
 
@@ -33,6 +34,9 @@ class ModelConfig:
     init_std: float = setting(0.6, gt=0)  # initial Gaussian std of the (normalised, [-1, 1]) velocity command
     box_features: bool = True   # add trainer.model.box_geometry (explicit wall distance/direction) to the trunk
     edge_features: bool = True  # add trainer.model.edge_geometry (district-edge proximity) to the trunk
+    # the actor's action = the forecast block's route command (the map planner's action) + the head's output
+    # (trainer/model.py "Residual"); needs the forecast observation with its route block
+    residual_command: bool = False
 
     def __post_init__(self) -> None:
         check_fields(self)
@@ -225,6 +229,9 @@ class TrainConfig:
             raise ValueError(f"snapshot_iterations must be >= 1, got {self.snapshot_iterations}")
         if not 1 <= self.curriculum.start_phase <= 4:
             raise ValueError(f"curriculum.start_phase must be 1..4, got {self.curriculum.start_phase}")
+        if self.model.residual_command and not (self.forecast.enabled and self.forecast.route):
+            raise ValueError("model.residual_command adds the forecast's route command to the action: it needs the "
+                             "forecast observation with its route block (--observation forecast, forecast.route)")
         if self.shield.escape:
             raise ValueError("shield.escape: the stuck recovery (trainer/escape.py) replaces the policy's commands, "
                              "which PPO's stored log-probabilities would not match; it is an evaluation-time layer "
@@ -248,7 +255,8 @@ class TrainConfig:
             "edge_features": m.edge_features,
         }
         actor = dict(common, distribution_cfg={"class_name": "GaussianDistribution", "init_std": m.init_std,
-                                               "std_type": "scalar", "std_range": [0.05, 2.0]})
+                                               "std_type": "scalar", "std_range": [0.05, 2.0]},
+                     residual_start=self.residual_start)
         return {
             "num_steps_per_env": self.num_steps_per_env,
             "save_interval": 10**9,        # rsl-rl's own model_{it}.pt files are not used; we save atomically
@@ -260,6 +268,14 @@ class TrainConfig:
             "logger": "tensorboard",
             "run_name": Path(self.run_dir).name,
         }
+
+    @property
+    def residual_start(self) -> int:
+        """Index of the route command in the actor's concatenated observation (``model.residual_command``; the
+        forecast block's last 3 values, sim_server/forecast.py), or -1."""
+        if not self.model.residual_command:
+            return -1
+        return OBS_DIM + self.forecast.dim - 3
 
     def obs_groups(self) -> list[str]:
         """The observation groups the networks read: ``policy`` (the paper's 87 values), and ``forecast`` when
@@ -302,7 +318,7 @@ class TrainConfig:
 # keys added after configs were first saved: a JSON without them was written before the feature existed
 _ABSENT_MEANS: dict[str, dict[str, Any]] = {
     "ForecastConfig": {"route": False},
-    "ModelConfig": {"box_features": False, "edge_features": False},
+    "ModelConfig": {"box_features": False, "edge_features": False, "residual_command": False},
     "TrainConfig": {"imitation": ImitationConfig(iterations=0), "shield": ShieldConfig(enabled=False),
                     "overlap_update": False},
 }

@@ -51,7 +51,9 @@ def unroll(model: PaperLSTMPolicy, obs: torch.Tensor, dones: torch.Tensor, h0: t
         outs.append(y[0])
         keep = (1.0 - dones[t]).view(1, n, 1)
         h, c = h * keep, c * keep
-    return model.mlp(torch.stack(outs))
+    out = model.mlp(torch.stack(outs))
+    base = model.base_action(obs) if hasattr(model, "base_action") else None
+    return out if base is None else out + base
 
 
 def _state(model: PaperLSTMPolicy, n: int, device: torch.device | str = "cpu") -> tuple[torch.Tensor, torch.Tensor]:

@@ -16,6 +16,12 @@ Data flow of :class:`PaperLSTMPolicy` (batch dims ``[B]`` in rollout, ``[T, n_tr
 rsl-rl's ``RNNModel`` puts the LSTM before its MLP; here ``get_latent`` is overridden so that the paper's order
 (conv -> 2 x 256 -> LSTM -> output) holds, and ``self.mlp`` is replaced by the single linear output layer.
 
+Residual (``residual_start`` >= 0, ``ModelConfig.residual_command``): the action mean is the head's output PLUS
+a base action read from the raw observation at ``[residual_start, residual_start + 3)``: the forecast block's
+route command (the map planner's action, planned in the forecast and the map, sim_server/forecast_route.py). The
+head is initialised near zero, so an untrained pilot flies as the map planner and learning spends itself on the
+correction the planner cannot make (the felt wind where the forecast is wrong). The actor only; the critic never.
+
 Critic: the same class with ``output_dim = 1`` and no distribution, with its own weights (nothing shared with
 the actor). Why: the drone observes only the three nearest boxes and its own drift, so the state is partially
 observable (the wind field is never observed directly, it has to be inferred from drift over time); a value
@@ -41,6 +47,7 @@ import torch.nn as nn
 import torch.nn.functional as F
 from rsl_rl.models.rnn_model import RNNModel
 from rsl_rl.modules import RNN, HiddenState
+from rsl_rl.utils import unpad_trajectories
 from tensordict import TensorDict
 
 from protocol.layout import DISTRICT_SIZE_M
@@ -203,6 +210,7 @@ class PaperLSTMPolicy(RNNModel):
         conv_channels: int = 32,
         box_features: bool = True,
         edge_features: bool = True,
+        residual_start: int = -1,
     ) -> None:
         if rnn_type != "lstm":
             raise ValueError(f"PaperLSTMPolicy needs rnn_type='lstm' (got {rnn_type!r}); the paper uses one LSTM")
@@ -214,10 +222,36 @@ class PaperLSTMPolicy(RNNModel):
         out_dim = self.distribution.input_dim if self.distribution is not None else output_dim
         head = nn.Linear(rnn_hidden_dim, out_dim)
         self.mlp = nn.Sequential(head)
+        if residual_start >= 0 and residual_start + out_dim > self.obs_dim:
+            raise ValueError(f"residual_start={residual_start}: the base action [{residual_start}, "
+                             f"{residual_start + out_dim}) does not fit in the {self.obs_dim} observation values")
+        self.residual_start = int(residual_start)
         if self.distribution is not None:
             # small initial action mean (PPO practice); the Gaussian std is a separate parameter
             nn.init.orthogonal_(head.weight, gain=0.01)
             nn.init.zeros_(head.bias)
+
+    def base_action(self, raw: torch.Tensor) -> torch.Tensor | None:
+        """The residual's base ``raw[..., s:s + out]`` of the RAW concatenated observation (``residual_start`` s;
+        None when the head's output is the action itself)."""
+        if self.residual_start < 0:
+            return None
+        return raw[..., self.residual_start:self.residual_start + self.mlp[0].out_features]
+
+    def forward(self, obs: TensorDict, masks: torch.Tensor | None = None, hidden_state: HiddenState = None,
+                stochastic_output: bool = False) -> torch.Tensor:
+        """rsl-rl's ``MLPModel.forward`` with the residual base added to the head's output (rollout ``[B]`` or
+        update ``[T, n]``, where the base is unpadded as the LSTM's output is)."""
+        out = self.mlp(self.get_latent(obs, masks, hidden_state))
+        base = self.base_action(torch.cat([obs[g] for g in self.obs_groups], dim=-1))
+        if base is not None:
+            out = out + (unpad_trajectories(base, masks) if masks is not None else base)
+        if self.distribution is not None:
+            if stochastic_output:
+                self.distribution.update(out)
+                return self.distribution.sample()
+            return self.distribution.deterministic_output(out)
+        return out
 
     def get_latent(self, obs: TensorDict, masks: torch.Tensor | None = None,
                    hidden_state: HiddenState = None) -> torch.Tensor:
@@ -252,17 +286,22 @@ class _JitPaperLSTM(nn.Module):
     def __init__(self, model: PaperLSTMPolicy) -> None:
         super().__init__()
         self.obs_normalizer, self.trunk, self.rnn, self.head, self.deterministic_output = _export_parts(model)
+        self.residual_start = model.residual_start
         self.register_buffer("hidden_state", torch.zeros(self.rnn.num_layers, 1, self.rnn.hidden_size))
         self.register_buffer("cell_state", torch.zeros(self.rnn.num_layers, 1, self.rnn.hidden_size))
         self.hidden_state: torch.Tensor     # the two buffers above, declared for the type checker
         self.cell_state: torch.Tensor
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
+        raw = x
         x = self.trunk(self.obs_normalizer(x), x)
         x, (h, c) = self.rnn(x.unsqueeze(0), (self.hidden_state, self.cell_state))
         self.hidden_state[:] = h
         self.cell_state[:] = c
-        return self.deterministic_output(self.head(x.squeeze(0)))
+        out = self.head(x.squeeze(0))
+        if self.residual_start >= 0:
+            out = out + raw[..., self.residual_start:self.residual_start + out.shape[-1]]
+        return self.deterministic_output(out)
 
     @torch.jit.export
     def reset(self) -> None:
@@ -280,6 +319,7 @@ class _OnnxPaperLSTM(nn.Module):
         self.verbose = verbose
         self.obs_normalizer, self.trunk, self.rnn, self.head, self.deterministic_output = _export_parts(model)
         self.input_size = model.obs_dim
+        self.residual_start = model.residual_start
         self.hidden_size = self.rnn.hidden_size
         self.num_layers = self.rnn.num_layers
 
@@ -287,7 +327,10 @@ class _OnnxPaperLSTM(nn.Module):
                 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         x = self.trunk(self.obs_normalizer(obs), obs)
         x, (h, c) = self.rnn(x.unsqueeze(0), (h_in, c_in))
-        return self.deterministic_output(self.head(x.squeeze(0))), h, c
+        out = self.head(x.squeeze(0))
+        if self.residual_start >= 0:
+            out = out + obs[..., self.residual_start:self.residual_start + out.shape[-1]]
+        return self.deterministic_output(out), h, c
 
     def get_dummy_inputs(self) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         h = torch.zeros(self.num_layers, 1, self.hidden_size)

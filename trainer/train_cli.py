@@ -140,6 +140,9 @@ def build_parser(prog: str = PROG) -> argparse.ArgumentParser:
                          "(default), or beside them the forecast block: the wind server's forecast for a weather "
                          "report of the inlet, the map's occupancy around the drone and the felt wind "
                          "(sim_server/forecast.py)")
+    ap.add_argument("--residual-command", action=argparse.BooleanOptionalAction, default=None,
+                    help="with --observation forecast: the pilot's action is the map planner's command (the "
+                         "forecast's route block) plus its learned correction (ModelConfig.residual_command)")
     ap.add_argument("--forecast-error", default=None, type=_forecast_error, metavar="DEG,PCT",
                     help="with --observation forecast: the weather report's inlet error, direction (deg) and speed "
                          "(%%), the signs drawn per episode (default 10,15)")
@@ -257,6 +260,11 @@ def _changes(args: argparse.Namespace, cfg: TrainConfig, resume_path: Path | Non
             raise InputError("--forecast-error: the run reads no forecast; add --observation forecast")
         fc = dataclasses.replace(fc, error_deg=args.forecast_error[0], error_pct=args.forecast_error[1])
     changes["forecast"] = fc
+    if args.residual_command is not None:
+        if resume_path is not None and bool(args.residual_command) != cfg.model.residual_command:
+            raise InputError("--residual-command changes the network; a resumed run keeps its checkpoint's "
+                             f"(residual_command={cfg.model.residual_command}); drop the flag or start a new run")
+        changes["model"] = dataclasses.replace(cfg.model, residual_command=bool(args.residual_command))
     ov = dict(cfg.sim_overrides)
     if args.perception is not None:
         ov["perception"] = {**dict(ov.get("perception") or {}), "mode": args.perception}
