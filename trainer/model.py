@@ -226,6 +226,7 @@ class PaperLSTMPolicy(RNNModel):
             raise ValueError(f"residual_start={residual_start}: the base action [{residual_start}, "
                              f"{residual_start + out_dim}) does not fit in the {self.obs_dim} observation values")
         self.residual_start = int(residual_start)
+        self.action_dim = int(out_dim)
         if self.distribution is not None:
             # small initial action mean (PPO practice); the Gaussian std is a separate parameter
             nn.init.orthogonal_(head.weight, gain=0.01)
@@ -236,7 +237,7 @@ class PaperLSTMPolicy(RNNModel):
         None when the head's output is the action itself)."""
         if self.residual_start < 0:
             return None
-        return raw[..., self.residual_start:self.residual_start + self.mlp[0].out_features]
+        return raw[..., self.residual_start:self.residual_start + self.action_dim]
 
     def forward(self, obs: TensorDict, masks: torch.Tensor | None = None, hidden_state: HiddenState = None,
                 stochastic_output: bool = False) -> torch.Tensor:
