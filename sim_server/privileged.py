@@ -8,7 +8,7 @@ the wind field for pictures) and benchmarks. The policy and the safety filter se
   frame, the district side, the wind at the drone, and ``scene_id``, a per-env counter that changes whenever the
   env gets a new layout or wind field (a retry keeps it).
 * :class:`Scene` (per episode, on request): the layout's footprints and heights, the inlet wind and the wind
-  field, with content keys (``layout_key``, ``field_key``) that are equal for equal layouts / fields in any
+  field (and, with the forecast observation, the forecast the pilot reads), with content keys (``layout_key``, ``field_key``) that are equal for equal layouts / fields in any
   process, so a consumer can cache work per layout.
 
 ``DistrictVecEnv.privileged()`` returns the state after the last step (auto-resets included) and
@@ -75,6 +75,10 @@ class Scene:
     wind_uy_ms: np.ndarray | None
     layout_key: int                # content key of (district side, footprints)
     field_key: int                 # content key of the field; 0 in still air
+    # the forecast the pilot reads this episode (SimConfig.forecast: the wind server's field for the weather
+    # report, on the same grid); None without a forecast observation or for a calm report
+    forecast_ux_ms: np.ndarray | None = None
+    forecast_uy_ms: np.ndarray | None = None
 
 
 def state_of(core: Any) -> PrivilegedState:
@@ -99,7 +103,12 @@ def scene_of(core: Any, i: int) -> Scene:
     if active:
         ux, uy = _frozen(core.grid.ux[i]), _frozen(core.grid.uy[i])
         field_key = content_key(ux, uy)
+    fc = getattr(core, "forecast", None)
+    fux = fuy = None
+    if fc is not None and bool(fc.grid.active[i]):
+        fux, fuy = _frozen(fc.grid.ux[i]), _frozen(fc.grid.uy[i])
     return Scene(district_size_m=size, rects_m=_frozen(rects), heights_m=_frozen(heights),
                  inlet_speed_ms=float(w.speed_ms) if w is not None and active else 0.0,
                  inlet_angle_deg=float(w.angle_deg) if w is not None and active else 0.0,
-                 wind_ux_ms=ux, wind_uy_ms=uy, layout_key=content_key(np.array([size]), rects), field_key=field_key)
+                 wind_ux_ms=ux, wind_uy_ms=uy, layout_key=content_key(np.array([size]), rects), field_key=field_key,
+                 forecast_ux_ms=fux, forecast_uy_ms=fuy)

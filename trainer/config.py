@@ -19,6 +19,7 @@ from sim_server.forecast import FORECAST_KEY, ForecastConfig
 from sim_server.observation import OBS_DIM
 
 POLICY_CLASS = "trainer.model:PaperLSTMPolicy"
+TEACHERS = ("truth", "forecast")
 
 
 @dataclass(frozen=True)
@@ -141,9 +142,14 @@ class ImitationConfig:
     near_weight: float = setting(4.0, ge=0)   # action-loss weight 1 + near_weight * exp(-wall distance / 15 m)
     std_after: float = setting(0.25, gt=0)    # the policy's Gaussian std when PPO takes over
     expert_cell_m: float = setting(4.0, gt=0)  # ExpertConfig.cell_m (the rest of ExpertConfig keeps its defaults)
+    # the teacher: "truth" plans in the field flown (privileged); "forecast" plans in the forecast the student
+    # reads and corrects for the true wind at the drone (trainer/expert.py; needs the forecast observation)
+    teacher: str = "truth"
 
     def __post_init__(self) -> None:
         check_fields(self)
+        if self.teacher not in TEACHERS:
+            raise ValueError(f"ImitationConfig.teacher must be one of {TEACHERS}, got {self.teacher!r}")
 
 
 @dataclass(frozen=True)
@@ -229,6 +235,9 @@ class TrainConfig:
             raise ValueError(f"snapshot_iterations must be >= 1, got {self.snapshot_iterations}")
         if not 1 <= self.curriculum.start_phase <= 4:
             raise ValueError(f"curriculum.start_phase must be 1..4, got {self.curriculum.start_phase}")
+        if self.imitation.teacher == "forecast" and not self.forecast.enabled:
+            raise ValueError("imitation.teacher 'forecast' plans in the forecast the student reads: it needs the "
+                             "forecast observation (--observation forecast)")
         if self.model.residual_command and not (self.forecast.enabled and self.forecast.route):
             raise ValueError("model.residual_command adds the forecast's route command to the action: it needs the "
                              "forecast observation with its route block (--observation forecast, forecast.route)")

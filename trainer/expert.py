@@ -17,6 +17,13 @@ GIVEN (the wind server's prediction of the district, an analytic model's, still 
 (the OpenFOAM truth), and it estimates the local wind from that given field at its position ("plan") or from the
 drift the drone measures (obs 81-82, "drift") instead of reading the truth ("truth", the privileged default).
 It knows only the building map and a predicted wind: what the wind server's promise is worth to a pilot.
+
+A forecast-planning teacher (``plan_forecast``): in an env with the forecast observation, the planner plans in the
+forecast THAT EPISODE's pilot reads (``Scene.forecast_ux_ms``, the wind server's field for the weather report) and
+corrects for ``local_wind`` ("truth" as a teacher: the wind the student feels; "plan": the forecast at the drone,
+which is the route block's own command, sim_server/forecast_route.py). Its labels differ from the route block's
+command only by the local wind, which the student can infer from the felt wind; the privileged teacher's also by
+the route through the true field, which no observation tells.
 """
 
 from __future__ import annotations
@@ -49,19 +56,23 @@ class PlanningExpert:
     it), from its privileged view (``env.privileged()``, ``env.scenes(ids)``; with or without workers)."""
 
     def __init__(self, env: Any, cfg: ExpertConfig = ExpertConfig(),
-                 plan_fields: Sequence[tuple[np.ndarray, np.ndarray]] | None = None, local_wind: str = "truth") -> None:
+                 plan_fields: Sequence[tuple[np.ndarray, np.ndarray]] | None = None, local_wind: str = "truth",
+                 plan_forecast: bool = False) -> None:
         """``plan_fields``: per env (ux, uy) (G, G) [iy, ix] m/s, the field to plan in instead of the one flown
-        (module docstring); ``local_wind``: the wind the airspeed command corrects for, one of ``LOCAL_WINDS``
-        ("drift" needs :attr:`drift_ms` set before each :meth:`actions`)."""
+        (module docstring); ``plan_forecast``: plan in each episode's forecast instead (module docstring);
+        ``local_wind``: the wind the airspeed command corrects for, one of ``LOCAL_WINDS`` ("drift" needs
+        :attr:`drift_ms` set before each :meth:`actions`)."""
         if not (hasattr(env, "privileged") and hasattr(env, "scenes")):
             raise TypeError(f"PlanningExpert needs an env with privileged() and scenes() (DistrictVecEnv), got "
                             f"{type(env).__name__}")
         self.env, self.cfg = env, cfg
         self.n = int(env.num_envs)
-        if local_wind not in LOCAL_WINDS or (local_wind == "plan" and plan_fields is None):
-            raise ValueError(f"PlanningExpert: local_wind must be one of {LOCAL_WINDS} ('plan' needs plan_fields), "
-                             f"got {local_wind!r}")
-        self.local_wind = local_wind
+        if local_wind not in LOCAL_WINDS or (local_wind == "plan" and plan_fields is None and not plan_forecast):
+            raise ValueError(f"PlanningExpert: local_wind must be one of {LOCAL_WINDS} ('plan' needs plan_fields "
+                             f"or plan_forecast), got {local_wind!r}")
+        if plan_forecast and plan_fields is not None:
+            raise ValueError("PlanningExpert: give plan_fields or plan_forecast, not both")
+        self.local_wind, self.plan_forecast = local_wind, bool(plan_forecast)
         self._plan: tuple[np.ndarray, np.ndarray] | None = None
         if plan_fields is not None:
             if len(plan_fields) != self.n or len({f[0].shape for f in plan_fields}) != 1:
@@ -93,7 +104,9 @@ class PlanningExpert:
         from sim_server.privileged import content_key
 
         for i, sc in zip(changed.tolist(), self.env.scenes(changed)):
-            if self._plan is not None:     # plan in the given field, not in the one flown
+            if self.plan_forecast:         # plan in this episode's forecast (None: a calm report)
+                sc = self._forecast_scene(i, sc, content_key)
+            elif self._plan is not None:   # plan in the given field, not in the one flown
                 ux, uy = self._plan[0][i], self._plan[1][i]
                 sc = replace(sc, wind_ux_ms=ux, wind_uy_ms=uy, field_key=content_key(ux, uy))
             self._scenes[i] = sc
@@ -107,6 +120,23 @@ class PlanningExpert:
             self.valid[i] = False
             self.valid[i, :m] = True
         self._scene_id[changed] = st.scene_id[changed]
+
+    def _forecast_scene(self, i: int, sc: Any, content_key: Any) -> Any:
+        """Scene ``sc`` of env ``i`` with its forecast as the field to plan in; the forecast also becomes row ``i``
+        of the plan arrays (zeros for a calm report) that ``local_wind="plan"`` reads."""
+        fx, fy = sc.forecast_ux_ms, sc.forecast_uy_ms
+        if sc.wind_ux_ms is not None and fx is None and sc.inlet_speed_ms > 0:
+            raise ValueError("PlanningExpert(plan_forecast=True): the env gives no forecast; it needs the forecast "
+                             "observation (SimConfig.forecast.enabled)")
+        grid = (fx if fx is not None else sc.wind_ux_ms)
+        if grid is not None:
+            shape = grid.shape
+            if self._plan is None or self._plan[0].shape[1:] != shape:
+                self._plan = (np.zeros((self.n, *shape), np.float32), np.zeros((self.n, *shape), np.float32))
+        if self._plan is not None:
+            self._plan[0][i] = 0.0 if fx is None else fx
+            self._plan[1][i] = 0.0 if fy is None else fy
+        return replace(sc, wind_ux_ms=fx, wind_uy_ms=fy, field_key=0 if fx is None else content_key(fx, fy))
 
     # ------------------------------------------------------------------ planning
     @property
@@ -191,7 +221,8 @@ class PlanningExpert:
             if self.drift_ms is None:
                 raise RuntimeError("PlanningExpert: local_wind 'drift' needs drift_ms set before actions()")
             return self.drift_ms[:, 0], self.drift_ms[:, 1]
-        assert self._plan is not None
+        if self._plan is None:          # plan_forecast before any windy scene: every env is calm
+            return np.zeros(self.n), np.zeros(self.n)
         ux, uy = self._plan
         g = ux.shape[-1]
         fx = np.clip(pos[:, 0] / (size_m / g) - 0.5, 0.0, g - 1.0)     # cell centres at (i + 0.5) dx

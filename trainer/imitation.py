@@ -16,6 +16,8 @@ One iteration (``DaggerLearner.iteration``), shapes (T = num_steps_per_env, N = 
    + value_loss_coef * MSE(critic, GAE(gamma, lam) returns); the action error is weighted by
    1 + near_weight * exp(-d / 15 m) (d: the expert's distance to the nearest wall), because the few steps
    next to a wall decide a collision and are a small share of the data.
+The teacher (``ImitationConfig.teacher``): the privileged planner ("truth", the default) or, for a forecast
+student, the planner in the forecast that student reads, correcting for the true local wind ("forecast").
 Only student-flown episodes are reported to the curriculum (the success the curriculum sees is the student's).
 """
 
@@ -91,7 +93,9 @@ class DaggerLearner:
         self.env, self.alg, self.cfg = env, alg, cfg
         self.device = torch.device(getattr(alg, "device", "cpu"))
         self.icfg = cfg.imitation
-        self.expert = PlanningExpert(env, ExpertConfig(cell_m=self.icfg.expert_cell_m))
+        forecast_teacher = self.icfg.teacher == "forecast"
+        self.expert = PlanningExpert(env, ExpertConfig(cell_m=self.icfg.expert_cell_m), local_wind="truth",
+                                     plan_forecast=forecast_teacher)
         self.n = env.num_envs
         self.rng = np.random.default_rng(seed)
         params = list(alg.actor.parameters()) + list(alg.critic.parameters())

@@ -143,6 +143,9 @@ def build_parser(prog: str = PROG) -> argparse.ArgumentParser:
     ap.add_argument("--residual-command", action=argparse.BooleanOptionalAction, default=None,
                     help="with --observation forecast: the pilot's action is the map planner's command (the "
                          "forecast's route block) plus its learned correction (ModelConfig.residual_command)")
+    ap.add_argument("--teacher", choices=("truth", "forecast"), default=None,
+                    help="DAgger's teacher: the planner in the field flown (truth, default) or in the forecast the "
+                         "student reads, correcting for the true local wind (forecast; needs --observation forecast)")
     ap.add_argument("--forecast-error", default=None, type=_forecast_error, metavar="DEG,PCT",
                     help="with --observation forecast: the weather report's inlet error, direction (deg) and speed "
                          "(%%), the signs drawn per episode (default 10,15)")
@@ -252,6 +255,8 @@ def _changes(args: argparse.Namespace, cfg: TrainConfig, resume_path: Path | Non
     changes["wind"] = wind
     if args.imitation_iterations is not None:
         changes["imitation"] = dataclasses.replace(cfg.imitation, iterations=args.imitation_iterations)
+    if args.teacher is not None:
+        changes["imitation"] = dataclasses.replace(changes.get("imitation", cfg.imitation), teacher=args.teacher)
     fc = cfg.forecast
     if args.observation is not None and resume_path is None:
         fc = dataclasses.replace(fc, enabled=args.observation == "forecast")
