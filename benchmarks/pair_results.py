@@ -2,6 +2,10 @@
 
     python -m benchmarks.pair_results results/forecast_residual_probe_val.json:residual \
            results/forecast_route_probe_val.json:route [--out results/pair.json]
+    python -m benchmarks.pair_results      # the README's headline: the forecast pilot against the map planner
+
+Without arguments (and with ``--quick``, which reads the same two committed entries: nothing is flown) it pairs
+``DEFAULT_A`` with ``DEFAULT_B``.
 
 Each ``FILE:NAME`` names a pilot (``pilots``) or a map planner (``map_planners``, e.g. ``map_surrogate_plan_filter``)
 of that result. The two results must hold the same ``episode_index`` (same split, cases, episodes and seed; the
@@ -21,6 +25,9 @@ import numpy as np
 
 from benchmarks.flight import bootstrap_gap
 from protocol.cli import InputError, OneLineParser
+
+DEFAULT_A = "results/pilots_cfd_forecast.json:forecast"
+DEFAULT_B = "results/pilots_cfd_forecast.json:map_surrogate_plan_filter"
 
 
 def _entry(spec: str) -> tuple[dict[str, Any], dict[str, Any], str]:
@@ -74,8 +81,10 @@ def pair(spec_a: str, spec_b: str, n_boot: int = 2000, seed: int = 0) -> dict[st
 
 def main(argv: list[str] | None = None) -> int:
     ap = OneLineParser(prog="python -m benchmarks.pair_results", description=__doc__.split("\n")[0])
-    ap.add_argument("a", help="FILE:NAME, the first pilot (the difference is first minus second)")
-    ap.add_argument("b", help="FILE:NAME, the second pilot")
+    ap.add_argument("a", nargs="?", default=DEFAULT_A,
+                    help=f"FILE:NAME, the first pilot (the difference is first minus second); default {DEFAULT_A}")
+    ap.add_argument("b", nargs="?", default=DEFAULT_B, help=f"FILE:NAME, the second pilot; default {DEFAULT_B}")
+    ap.add_argument("--quick", action="store_true", help="the same pairing (it only reads files; make bench-quick)")
     ap.add_argument("--n-boot", type=int, default=2000)
     ap.add_argument("--out", default=None, help="also write the comparison as JSON here")
     args = ap.parse_args(argv)
