@@ -334,8 +334,8 @@ class DistrictCore:
         if self.forecast is None:
             return obs
         block = self.forecast.observe(self.pos, self.target, self.rects, self.valid, self.size_m,
-                                      c.drone.top_airspeed_ms)
-        return np.concatenate([obs, block], axis=1)      # (N, 87 + forecast.dim): split by the vec env
+                                      c.drone.top_airspeed_ms, flown=self.grid)
+        return np.concatenate([obs, block], axis=1)  # (N, 87 + forecast.dim + privileged_dim): split by the vec env
 
     def episode_summary(self, ids: np.ndarray, info: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
         """Per-episode values for the finished envs ``ids`` (before they are reset)."""

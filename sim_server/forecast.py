@@ -35,6 +35,7 @@ from protocol.schemas import WindField
 
 FORECAST_STREAM = 0x464F5245   # "FORE": second entropy word of the report-error stream
 FORECAST_KEY = "forecast"      # the observation TensorDict's (N, ForecastConfig.dim) group
+PRIVILEGED_KEY = "privileged"  # (N, ForecastConfig.privileged_dim): the critic's, never the actor's
 
 
 @dataclass(frozen=True)
@@ -49,6 +50,9 @@ class ForecastConfig:
     error_pct: float = 15.0          # and speed error, percent
     route: bool = True               # the route block: cost-to-go patch and look-ahead, planned in the forecast
     route_cell_m: float = 4.0        # its planning grid (the map planner's, trainer/expert.py)
+    # the critic's privileged group: the field FLOWN on the same patch (u, v, target frame, / top airspeed), for an
+    # asymmetric actor-critic; the pilot's own groups never hold it (trainer.config.TrainConfig.critic_obs_groups)
+    true_patch: bool = False
 
     def __post_init__(self) -> None:
         if self.patch_cells < 1 or self.patch_cells % 2 == 0:
@@ -62,6 +66,11 @@ class ForecastConfig:
     def dim(self) -> int:
         p2 = self.patch_cells ** 2
         return 3 * p2 + 2 * self.history_steps + 3 + (p2 + 5 if self.route else 0)
+
+    @property
+    def privileged_dim(self) -> int:
+        """Width of the critic's privileged group (0 without ``true_patch``)."""
+        return 2 * self.patch_cells ** 2 if self.true_patch else 0
 
 
 Forecaster = Callable[[Layout, WindCondition], "WindField | None"]
@@ -201,8 +210,10 @@ class ForecastState:
         self.history[:, 0] = drift_ms[:, :2]
 
     def observe(self, pos_m: np.ndarray, target_m: np.ndarray, rects: np.ndarray, valid: np.ndarray,
-                size_m: np.ndarray, top_speed_ms: float) -> np.ndarray:
-        """(N, cfg.dim) float32 block (module docstring) for drones at ``pos_m`` (N, 3) flying to ``target_m``."""
+                size_m: np.ndarray, top_speed_ms: float, flown: object | None = None) -> np.ndarray:
+        """(N, cfg.dim + cfg.privileged_dim) float32 block (module docstring) for drones at ``pos_m`` (N, 3) flying
+        to ``target_m``; with ``cfg.true_patch``, the critic's privileged patch of ``flown`` (the env's own
+        ``sim_server.wind.WindGrid``) follows the pilot's ``cfg.dim`` values."""
         d = target_m[:, :2] - pos_m[:, :2]
         heading = np.arctan2(d[:, 1], d[:, 0])
         c, s = np.cos(heading)[:, None], np.sin(heading)[:, None]
@@ -225,4 +236,10 @@ class ForecastState:
             wx, wy = self.grid.sample_many(pos_m[:, :1], pos_m[:, 1:2])      # the forecast at the drone
             parts += list(self.route.observe(px, py, pos_m, target_m, size_m, heading, radius_m,
                                              np.concatenate([wx, wy], axis=1), rects, valid))
+        if self.cfg.true_patch:
+            if flown is None:
+                raise ValueError("ForecastState.observe: ForecastConfig.true_patch needs the field flown (flown=)")
+            tx, ty = flown.sample_many(px, py)  # type: ignore[attr-defined]
+            tu, tv = to_target_frame(tx, ty, heading)
+            parts += [tu / top_speed_ms, tv / top_speed_ms]
         return np.concatenate(parts, axis=1).astype(np.float32)

@@ -53,7 +53,7 @@ from tensordict import TensorDict
 from protocol.layout import Layout
 from sim_server.config import SimConfig, TaskConfig
 from sim_server.core import DistrictCore
-from sim_server.forecast import FORECAST_KEY, Forecaster
+from sim_server.forecast import FORECAST_KEY, PRIVILEGED_KEY, Forecaster
 from sim_server.observation import DISTRICT_KEY, OBS_DIM
 from sim_server.privileged import PrivilegedState, Scene, scene_of, state_of
 from sim_server.wind import WindSource
@@ -148,7 +148,10 @@ class DistrictVecEnv(VecEnv):
         groups = {"policy": torch.from_numpy(obs[:, :OBS_DIM].copy()).to(self.device),
                   DISTRICT_KEY: torch.from_numpy(side).to(self.device)}
         if obs.shape[1] > OBS_DIM:                   # the forecast observation (sim_server/forecast.py)
-            groups[FORECAST_KEY] = torch.from_numpy(obs[:, OBS_DIM:].copy()).to(self.device)
+            end = OBS_DIM + self.cfg.forecast.dim
+            groups[FORECAST_KEY] = torch.from_numpy(obs[:, OBS_DIM:end].copy()).to(self.device)
+            if obs.shape[1] > end:                   # the critic's privileged patch (ForecastConfig.true_patch)
+                groups[PRIVILEGED_KEY] = torch.from_numpy(obs[:, end:].copy()).to(self.device)
         return TensorDict(groups, batch_size=[self.num_envs], device=self.device)
 
     def _sync_runner_lengths(self) -> None:

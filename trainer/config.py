@@ -15,7 +15,7 @@ from typing import Any
 
 from protocol.bounds import check_fields, setting
 from protocol.layout import INLET_SPEED_RANGE_MS
-from sim_server.forecast import FORECAST_KEY, ForecastConfig
+from sim_server.forecast import FORECAST_KEY, PRIVILEGED_KEY, ForecastConfig
 from sim_server.observation import OBS_DIM
 
 POLICY_CLASS = "trainer.model:PaperLSTMPolicy"
@@ -269,7 +269,7 @@ class TrainConfig:
         return {
             "num_steps_per_env": self.num_steps_per_env,
             "save_interval": 10**9,        # rsl-rl's own model_{it}.pt files are not used; we save atomically
-            "obs_groups": {"actor": self.obs_groups(), "critic": self.obs_groups()},
+            "obs_groups": {"actor": self.obs_groups(), "critic": self.critic_obs_groups()},
             "algorithm": dict(class_name="PPO", **dataclasses.asdict(self.ppo)),
             "actor": actor,
             "critic": dict(common),
@@ -290,6 +290,11 @@ class TrainConfig:
         """The observation groups the networks read: ``policy`` (the paper's 87 values), and ``forecast`` when
         ``forecast.enabled``."""
         return ["policy", FORECAST_KEY] if self.forecast.enabled else ["policy"]
+
+    def critic_obs_groups(self) -> list[str]:
+        """The critic's groups: the actor's, plus the privileged true-wind patch with ``forecast.true_patch``
+        (an asymmetric actor-critic: the value may know the field flown, the pilot never)."""
+        return self.obs_groups() + ([PRIVILEGED_KEY] if self.forecast.enabled and self.forecast.true_patch else [])
 
     @property
     def observation(self) -> str:

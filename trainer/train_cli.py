@@ -143,6 +143,9 @@ def build_parser(prog: str = PROG) -> argparse.ArgumentParser:
     ap.add_argument("--residual-command", action=argparse.BooleanOptionalAction, default=None,
                     help="with --observation forecast: the pilot's action is the map planner's command (the "
                          "forecast's route block) plus its learned correction (ModelConfig.residual_command)")
+    ap.add_argument("--privileged-critic", action=argparse.BooleanOptionalAction, default=None,
+                    help="with --observation forecast: the critic also reads the wind FLOWN on the forecast's patch "
+                         "(ForecastConfig.true_patch; the pilot never does)")
     ap.add_argument("--teacher", choices=("truth", "forecast"), default=None,
                     help="DAgger's teacher: the planner in the field flown (truth, default) or in the forecast the "
                          "student reads, correcting for the true local wind (forecast; needs --observation forecast)")
@@ -264,6 +267,13 @@ def _changes(args: argparse.Namespace, cfg: TrainConfig, resume_path: Path | Non
         if not fc.enabled:
             raise InputError("--forecast-error: the run reads no forecast; add --observation forecast")
         fc = dataclasses.replace(fc, error_deg=args.forecast_error[0], error_pct=args.forecast_error[1])
+    if args.privileged_critic is not None:
+        if resume_path is not None and bool(args.privileged_critic) != fc.true_patch:
+            raise InputError("--privileged-critic changes the critic; a resumed run keeps its checkpoint's "
+                             f"(true_patch={fc.true_patch}); drop the flag or start a new run")
+        if not fc.enabled:
+            raise InputError("--privileged-critic: the run reads no forecast; add --observation forecast")
+        fc = dataclasses.replace(fc, true_patch=bool(args.privileged_critic))
     changes["forecast"] = fc
     if args.residual_command is not None:
         if resume_path is not None and bool(args.residual_command) != cfg.model.residual_command:
