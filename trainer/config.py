@@ -145,6 +145,9 @@ class ImitationConfig:
     # the teacher: "truth" plans in the field flown (privileged); "forecast" plans in the forecast the student
     # reads and corrects for the true wind at the drone (trainer/expert.py; needs the forecast observation)
     teacher: str = "truth"
+    # auxiliary loss: the actor's LSTM output predicts the true wind at the drone (trainer/model.py "Auxiliary
+    # probe"); 0: off
+    aux_wind_weight: float = setting(0.0, ge=0)
 
     def __post_init__(self) -> None:
         check_fields(self)
@@ -265,7 +268,7 @@ class TrainConfig:
         }
         actor = dict(common, distribution_cfg={"class_name": "GaussianDistribution", "init_std": m.init_std,
                                                "std_type": "scalar", "std_range": [0.05, 2.0]},
-                     residual_start=self.residual_start)
+                     residual_start=self.residual_start, aux_dim=2 if self.imitation.aux_wind_weight > 0 else 0)
         return {
             "num_steps_per_env": self.num_steps_per_env,
             "save_interval": 10**9,        # rsl-rl's own model_{it}.pt files are not used; we save atomically

@@ -13,7 +13,9 @@ One iteration (``DaggerLearner.iteration``), shapes (T = num_steps_per_env, N = 
 2. Update: ``num_learning_epochs`` passes, each over ``num_mini_batches`` random groups of envs (whole
    T-step trajectories), of truncated BPTT from those states (hidden state zeroed after a done, as in the
    rollout): loss = MSE(actor mean, expert action)
-   + value_loss_coef * MSE(critic, GAE(gamma, lam) returns); the action error is weighted by
+   + value_loss_coef * MSE(critic, GAE(gamma, lam) returns)
+   [+ aux_wind_weight * MSE(the actor's auxiliary probe, the true wind at the drone in its target frame / top
+   airspeed)]; the action error is weighted by
    1 + near_weight * exp(-d / 15 m) (d: the expert's distance to the nearest wall), because the few steps
    next to a wall decide a collision and are a small share of the data.
 The teacher (``ImitationConfig.teacher``): the privileged planner ("truth", the default) or, for a forecast
@@ -40,9 +42,10 @@ if TYPE_CHECKING:   # the model (and rsl-rl) load with the runner
 
 
 def unroll(model: PaperLSTMPolicy, obs: torch.Tensor, dones: torch.Tensor, h0: tuple[torch.Tensor, torch.Tensor],
-           ) -> torch.Tensor:
+           latent_out: list[torch.Tensor] | None = None) -> torch.Tensor:
     """Raw outputs (T, N, out) of a :class:`trainer.model.PaperLSTMPolicy` over a rollout ``obs`` (T, N, D),
-    starting from LSTM state ``h0`` ((1, N, H) each); the state is zeroed after ``dones[t]`` (T, N)."""
+    starting from LSTM state ``h0`` ((1, N, H) each); the state is zeroed after ``dones[t]`` (T, N). The LSTM's
+    outputs (T, N, H) are appended to ``latent_out`` when it is given (the auxiliary probe's input)."""
     t_len, n, d = obs.shape
     raw = obs.reshape(t_len * n, d)
     x = model.trunk(model.obs_normalizer(raw), raw).reshape(t_len, n, -1)
@@ -53,7 +56,10 @@ def unroll(model: PaperLSTMPolicy, obs: torch.Tensor, dones: torch.Tensor, h0: t
         outs.append(y[0])
         keep = (1.0 - dones[t]).view(1, n, 1)
         h, c = h * keep, c * keep
-    out = model.mlp(torch.stack(outs))
+    latent = torch.stack(outs)
+    if latent_out is not None:
+        latent_out.append(latent)
+    out = model.mlp(latent)
     base = model.base_action(obs) if hasattr(model, "base_action") else None
     return out if base is None else out + base
 
@@ -127,7 +133,7 @@ class DaggerLearner:
         h0_a, h0_c = _state(actor, self.n, dev), _state(critic, self.n, dev)
         obs = obs.to(dev)
         buf: dict[str, list[torch.Tensor]] = {k: [] for k in ("obs", "obs_critic", "label", "done", "reward", "value",
-                                                               "weight")}
+                                                               "weight", "wind")}
         with torch.inference_mode():
             for _ in range(t_len):
                 label = torch.as_tensor(self.expert.actions()).to(dev)
@@ -138,6 +144,7 @@ class DaggerLearner:
                 buf["obs"].append(torch.cat([obs[g] for g in actor.obs_groups], dim=-1))    # its groups, flat
                 buf["obs_critic"].append(torch.cat([obs[g] for g in critic.obs_groups], dim=-1))
                 buf["label"].append(label)
+                buf["wind"].append(torch.as_tensor(self._wind_label(), dtype=torch.float32, device=dev))
                 buf["weight"].append(torch.as_tensor(
                     1.0 + self.icfg.near_weight * np.exp(-self.expert.wall_dist_m / 15.0), dtype=torch.float32,
                     device=dev))
@@ -161,7 +168,7 @@ class DaggerLearner:
         t1 = time.time()
         st = {k: torch.stack(v) for k, v in buf.items()}
         returns = gae_returns(st["reward"], st["value"], st["done"], last_v, gamma, lam)
-        act_loss = val_loss = 0.0
+        act_loss = val_loss = aux_loss = 0.0
         n_mb = max(1, min(self.icfg.num_mini_batches, self.n))
         params = [p for g in self.optimizer.param_groups for p in g["params"]]
         multi_gpu = bool(getattr(self.alg, "is_multi_gpu", False))
@@ -171,11 +178,17 @@ class DaggerLearner:
                 h_a = (h0_a[0][:, idx], h0_a[1][:, idx])
                 h_c = (h0_c[0][:, idx], h0_c[1][:, idx])
                 obs_mb, done_mb = st["obs"][:, idx], st["done"][:, idx]
-                mean = unroll(actor, obs_mb, done_mb, h_a)
+                latents: list[torch.Tensor] = []
+                mean = unroll(actor, obs_mb, done_mb, h_a, latents)
                 value = unroll(critic, st["obs_critic"][:, idx], done_mb, h_c).squeeze(-1)
                 la = torch.mean(st["weight"][:, idx].unsqueeze(-1) * (mean - st["label"][:, idx]) ** 2)
                 lv = torch.mean((value - returns[:, idx]) ** 2)
                 loss = la + self.icfg.value_loss_coef * lv
+                aux = getattr(actor, "aux_head", None)
+                if aux is not None and self.icfg.aux_wind_weight > 0:
+                    lw = torch.mean((aux(latents[0]) - st["wind"][:, idx]) ** 2)
+                    loss = loss + self.icfg.aux_wind_weight * lw
+                    aux_loss = float(lw.detach())
                 self.optimizer.zero_grad()
                 loss.backward()
                 if multi_gpu:            # average the gradients over the ranks, as PPO.update does
@@ -186,8 +199,18 @@ class DaggerLearner:
         if getattr(actor, "distribution", None) is not None:
             actor.distribution.update(mean.detach().reshape(-1, mean.shape[-1]))   # for the logger's std
         learn_s = time.time() - t1
-        return obs, collect_s, learn_s, {"imitation": act_loss, "value": val_loss, "beta": beta,
+        return obs, collect_s, learn_s, {"imitation": act_loss, "value": val_loss, "aux_wind": aux_loss, "beta": beta,
                                          "expert_frac": float(self.expert_flown.float().mean())}
+
+    def _wind_label(self) -> np.ndarray:
+        """(N, 2) the true wind at each drone in its target frame (x' towards the target), / top airspeed: the
+        auxiliary probe's label (privileged, like the teacher's action; the pilot never reads it)."""
+        st = self.expert.state
+        d = st.target_w_m[:, :2] - st.pos_w_m[:, :2]
+        h = np.arctan2(d[:, 1], d[:, 0])
+        c, s = np.cos(h), np.sin(h)
+        w = st.wind_at_drone_ms
+        return np.stack([c * w[:, 0] + s * w[:, 1], -s * w[:, 0] + c * w[:, 1]], axis=1) / self.expert.top_ms
 
     @staticmethod
     def hand_over_std(alg: Any, std: float) -> None:

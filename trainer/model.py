@@ -22,6 +22,10 @@ route command (the map planner's action, planned in the forecast and the map, si
 head is initialised near zero, so an untrained pilot flies as the map planner and learning spends itself on the
 correction the planner cannot make (the felt wind where the forecast is wrong). The actor only; the critic never.
 
+Auxiliary probe (``aux_dim`` > 0, ``ImitationConfig.aux_wind_weight``): a linear layer on the LSTM's output that
+DAgger trains to predict the true wind at the drone (what the felt-wind history tells), so that the memory learns
+to carry it; it is not part of the action path, the exports or PPO's update.
+
 Critic: the same class with ``output_dim = 1`` and no distribution, with its own weights (nothing shared with
 the actor). Why: the drone observes only the three nearest boxes and its own drift, so the state is partially
 observable (the wind field is never observed directly, it has to be inferred from drift over time); a value
@@ -211,6 +215,7 @@ class PaperLSTMPolicy(RNNModel):
         box_features: bool = True,
         edge_features: bool = True,
         residual_start: int = -1,
+        aux_dim: int = 0,
     ) -> None:
         if rnn_type != "lstm":
             raise ValueError(f"PaperLSTMPolicy needs rnn_type='lstm' (got {rnn_type!r}); the paper uses one LSTM")
@@ -227,6 +232,9 @@ class PaperLSTMPolicy(RNNModel):
                              f"{residual_start + out_dim}) does not fit in the {self.obs_dim} observation values")
         self.residual_start = int(residual_start)
         self.action_dim = int(out_dim)
+        # an auxiliary linear probe on the LSTM's output (trainer/imitation.py: the true wind at the drone), trained
+        # by DAgger only; it never feeds the action
+        self.aux_head = nn.Linear(rnn_hidden_dim, aux_dim) if aux_dim > 0 else None
         if self.distribution is not None:
             # small initial action mean (PPO practice); the Gaussian std is a separate parameter
             nn.init.orthogonal_(head.weight, gain=0.01)

@@ -146,6 +146,9 @@ def build_parser(prog: str = PROG) -> argparse.ArgumentParser:
     ap.add_argument("--privileged-critic", action=argparse.BooleanOptionalAction, default=None,
                     help="with --observation forecast: the critic also reads the wind FLOWN on the forecast's patch "
                          "(ForecastConfig.true_patch; the pilot never does)")
+    ap.add_argument("--aux-wind", type=flag_parser(ImitationConfig, "aux_wind_weight"), default=None, metavar="W",
+                    help="DAgger's auxiliary loss weight: the pilot's memory predicts the true wind at the drone "
+                         "(ImitationConfig.aux_wind_weight; 0 off)")
     ap.add_argument("--teacher", choices=("truth", "forecast"), default=None,
                     help="DAgger's teacher: the planner in the field flown (truth, default) or in the forecast the "
                          "student reads, correcting for the true local wind (forecast; needs --observation forecast)")
@@ -260,6 +263,12 @@ def _changes(args: argparse.Namespace, cfg: TrainConfig, resume_path: Path | Non
         changes["imitation"] = dataclasses.replace(cfg.imitation, iterations=args.imitation_iterations)
     if args.teacher is not None:
         changes["imitation"] = dataclasses.replace(changes.get("imitation", cfg.imitation), teacher=args.teacher)
+    if args.aux_wind is not None:
+        if resume_path is not None and (args.aux_wind > 0) != (cfg.imitation.aux_wind_weight > 0):
+            raise InputError("--aux-wind adds or removes the pilot's auxiliary probe; a resumed run keeps its "
+                             "checkpoint's network; give a weight of the same kind or start a new run")
+        changes["imitation"] = dataclasses.replace(changes.get("imitation", cfg.imitation),
+                                                   aux_wind_weight=float(args.aux_wind))
     fc = cfg.forecast
     if args.observation is not None and resume_path is None:
         fc = dataclasses.replace(fc, enabled=args.observation == "forecast")
