@@ -11,9 +11,10 @@ TRAIN_ARGS ?=
 # map and the felt wind; exported to checkpoints/policy_forecast.pt) or paper87 (the paper's observation alone).
 OBSERVATION ?= forecast
 UP_BUDGET_MIN ?= 60
-UP_ARGS_forecast := --observation forecast --budget-minutes $(UP_BUDGET_MIN) --export --run-dir runs/forecast
+UP_ARGS_forecast := --observation forecast --residual-command --budget-minutes $(UP_BUDGET_MIN) --export --run-dir runs/forecast
 UP_ARGS_paper87 := --observation paper87
 QUICK_DIR_forecast := runs/quick_forecast
+QUICK_ARGS_forecast := --residual-command
 QUICK_DIR_paper87 := runs/quick
 EVAL_ARGS ?= --episodes 200 --seed 7 --wind surrogate --out results/eval --plots 10
 
@@ -35,7 +36,7 @@ up: setup  ## main job: wind server + trainer of the forecast pilot, 60 training
 	WIND_MODEL=$(WIND_MODEL) ZENOH_ENDPOINT=$(ZENOH_ENDPOINT) bash scripts/up.sh $(UP_ARGS_$(OBSERVATION)) $(TRAIN_ARGS)
 
 up-quick: setup  ## the main job in its quick setting (shows learning within a few minutes; analytic wind)
-	WIND_MODEL=analytic ZENOH_ENDPOINT=$(ZENOH_ENDPOINT) bash scripts/up.sh --quick --observation $(OBSERVATION) \
+	WIND_MODEL=analytic ZENOH_ENDPOINT=$(ZENOH_ENDPOINT) bash scripts/up.sh --quick --observation $(OBSERVATION) $(QUICK_ARGS_$(OBSERVATION)) \
 	  --run-dir $(QUICK_DIR_$(OBSERVATION)) $(TRAIN_ARGS)
 
 down:  ## stop any service `make up` left running
@@ -55,7 +56,7 @@ test-all: setup  ## every test, slow ones included
 # benchmarks, no command of their own); tests/house/test_bench_list.py holds the two lists to the folder. One-off
 # studies (diagnoses, lever studies) live in experiments/ (experiments/README.md) and are not run here.
 BENCHES := transfer sim_speed wind_speed wind_accuracy wind_divergence lstm_kernels train_speed fuzz_server table1 \
-           validation chaos quick_spread cfd_sweep pilots_cfd fig12 wind_learning_curve
+           validation chaos quick_spread cfd_sweep pilots_cfd pair_results fig12 wind_learning_curve
 BENCH_HELPERS := results flight pilot_specs fig12_plot validation_plot
 # The pilots `make eval-cfd` flies in OpenFOAM wind (README: "OpenFOAM success (planner's wins)").
 EVAL_CFD_ARGS := --pilot forecast=checkpoints/policy_forecast.pt --pilot shipped=checkpoints/policy.pt --pilot escape=checkpoints/policy.pt \
