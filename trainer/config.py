@@ -267,8 +267,12 @@ class TrainConfig:
             "edge_features": m.edge_features,
         }
         actor = dict(common, distribution_cfg={"class_name": "GaussianDistribution", "init_std": m.init_std,
-                                               "std_type": "scalar", "std_range": [0.05, 2.0]},
-                     residual_start=self.residual_start, aux_dim=2 if self.imitation.aux_wind_weight > 0 else 0)
+                                               "std_type": "scalar", "std_range": [0.05, 2.0]})
+        # keys of this project's network only, given when set (rsl-rl's built-in models take the rest, unchanged)
+        if self.residual_start >= 0:
+            actor["residual_start"] = self.residual_start
+        if self.imitation.aux_wind_weight > 0:
+            actor["aux_dim"] = 2
         return {
             "num_steps_per_env": self.num_steps_per_env,
             "save_interval": 10**9,        # rsl-rl's own model_{it}.pt files are not used; we save atomically
