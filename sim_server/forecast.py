@@ -27,11 +27,15 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from protocol.layout import Layout, WindCondition
 from protocol.schemas import WindField
+
+if TYPE_CHECKING:
+    from sim_server.wind import WindGrid
 
 FORECAST_STREAM = 0x464F5245   # "FORE": second entropy word of the report-error stream
 FORECAST_KEY = "forecast"      # the observation TensorDict's (N, ForecastConfig.dim) group
@@ -210,7 +214,7 @@ class ForecastState:
         self.history[:, 0] = drift_ms[:, :2]
 
     def observe(self, pos_m: np.ndarray, target_m: np.ndarray, rects: np.ndarray, valid: np.ndarray,
-                size_m: np.ndarray, top_speed_ms: float, flown: object | None = None) -> np.ndarray:
+                size_m: np.ndarray, top_speed_ms: float, flown: WindGrid | None = None) -> np.ndarray:
         """(N, cfg.dim + cfg.privileged_dim) float32 block (module docstring) for drones at ``pos_m`` (N, 3) flying
         to ``target_m``; with ``cfg.true_patch``, the critic's privileged patch of ``flown`` (the env's own
         ``sim_server.wind.WindGrid``) follows the pilot's ``cfg.dim`` values."""
@@ -239,7 +243,7 @@ class ForecastState:
         if self.cfg.true_patch:
             if flown is None:
                 raise ValueError("ForecastState.observe: ForecastConfig.true_patch needs the field flown (flown=)")
-            tx, ty = flown.sample_many(px, py)  # type: ignore[attr-defined]
+            tx, ty = flown.sample_many(px, py)
             tu, tv = to_target_frame(tx, ty, heading)
             parts += [tu / top_speed_ms, tv / top_speed_ms]
         return np.concatenate(parts, axis=1).astype(np.float32)

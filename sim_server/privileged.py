@@ -8,8 +8,8 @@ the wind field for pictures) and benchmarks. The policy and the safety filter se
   frame, the district side, the wind at the drone, and ``scene_id``, a per-env counter that changes whenever the
   env gets a new layout or wind field (a retry keeps it).
 * :class:`Scene` (per episode, on request): the layout's footprints and heights, the inlet wind and the wind
-  field (and, with the forecast observation, the forecast the pilot reads), with content keys (``layout_key``, ``field_key``) that are equal for equal layouts / fields in any
-  process, so a consumer can cache work per layout.
+  field (and, with the forecast observation, the forecast the pilot reads), with content keys (``layout_key``,
+  ``field_key``) that are equal for equal layouts / fields in any process, so a consumer can cache work per layout.
 
 ``DistrictVecEnv.privileged()`` returns the state after the last step (auto-resets included) and
 ``DistrictVecEnv.scenes(env_ids)`` the scenes; with ``SimConfig.workers > 1`` the workers send the state with

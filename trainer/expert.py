@@ -105,7 +105,7 @@ class PlanningExpert:
 
         for i, sc in zip(changed.tolist(), self.env.scenes(changed)):
             if self.plan_forecast:         # plan in this episode's forecast (None: a calm report)
-                sc = self._forecast_scene(i, sc, content_key)
+                sc = self._forecast_scene(i, sc)
             elif self._plan is not None:   # plan in the given field, not in the one flown
                 ux, uy = self._plan[0][i], self._plan[1][i]
                 sc = replace(sc, wind_ux_ms=ux, wind_uy_ms=uy, field_key=content_key(ux, uy))
@@ -121,14 +121,16 @@ class PlanningExpert:
             self.valid[i, :m] = True
         self._scene_id[changed] = st.scene_id[changed]
 
-    def _forecast_scene(self, i: int, sc: Any, content_key: Any) -> Any:
+    def _forecast_scene(self, i: int, sc: Any) -> Any:
         """Scene ``sc`` of env ``i`` with its forecast as the field to plan in; the forecast also becomes row ``i``
         of the plan arrays (zeros for a calm report) that ``local_wind="plan"`` reads."""
+        from sim_server.privileged import content_key
+
         fx, fy = sc.forecast_ux_ms, sc.forecast_uy_ms
         if sc.wind_ux_ms is not None and fx is None and sc.inlet_speed_ms > 0:
             raise ValueError("PlanningExpert(plan_forecast=True): the env gives no forecast; it needs the forecast "
                              "observation (SimConfig.forecast.enabled)")
-        grid = (fx if fx is not None else sc.wind_ux_ms)
+        grid = fx if fx is not None else sc.wind_ux_ms
         if grid is not None:
             shape = grid.shape
             if self._plan is None or self._plan[0].shape[1:] != shape:

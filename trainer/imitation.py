@@ -33,6 +33,7 @@ import torch
 import torch.nn as nn
 from tensordict import TensorDict
 
+from sim_server.forecast import to_target_frame
 from trainer.config import TrainConfig
 from trainer.expert import ExpertConfig, PlanningExpert
 from trainer.outcomes import OutcomeCounter
@@ -60,7 +61,7 @@ def unroll(model: PaperLSTMPolicy, obs: torch.Tensor, dones: torch.Tensor, h0: t
     if latent_out is not None:
         latent_out.append(latent)
     out = model.mlp(latent)
-    base = model.base_action(obs) if hasattr(model, "base_action") else None
+    base = model.base_action(obs)
     return out if base is None else out + base
 
 
@@ -144,7 +145,8 @@ class DaggerLearner:
                 buf["obs"].append(torch.cat([obs[g] for g in actor.obs_groups], dim=-1))    # its groups, flat
                 buf["obs_critic"].append(torch.cat([obs[g] for g in critic.obs_groups], dim=-1))
                 buf["label"].append(label)
-                buf["wind"].append(torch.as_tensor(self._wind_label(), dtype=torch.float32, device=dev))
+                if self.icfg.aux_wind_weight > 0:
+                    buf["wind"].append(torch.as_tensor(self._wind_label(), dtype=torch.float32, device=dev))
                 buf["weight"].append(torch.as_tensor(
                     1.0 + self.icfg.near_weight * np.exp(-self.expert.wall_dist_m / 15.0), dtype=torch.float32,
                     device=dev))
@@ -166,7 +168,7 @@ class DaggerLearner:
             last_v = critic(obs).reshape(-1)
         collect_s = time.time() - t0
         t1 = time.time()
-        st = {k: torch.stack(v) for k, v in buf.items()}
+        st = {k: torch.stack(v) for k, v in buf.items() if v}
         returns = gae_returns(st["reward"], st["value"], st["done"], last_v, gamma, lam)
         act_loss = val_loss = aux_loss = 0.0
         n_mb = max(1, min(self.icfg.num_mini_batches, self.n))
@@ -207,10 +209,8 @@ class DaggerLearner:
         auxiliary probe's label (privileged, like the teacher's action; the pilot never reads it)."""
         st = self.expert.state
         d = st.target_w_m[:, :2] - st.pos_w_m[:, :2]
-        h = np.arctan2(d[:, 1], d[:, 0])
-        c, s = np.cos(h), np.sin(h)
-        w = st.wind_at_drone_ms
-        return np.stack([c * w[:, 0] + s * w[:, 1], -s * w[:, 0] + c * w[:, 1]], axis=1) / self.expert.top_ms
+        u, v = to_target_frame(st.wind_at_drone_ms[:, 0], st.wind_at_drone_ms[:, 1], np.arctan2(d[:, 1], d[:, 0]))
+        return np.stack([u, v], axis=1) / self.expert.top_ms
 
     @staticmethod
     def hand_over_std(alg: Any, std: float) -> None:

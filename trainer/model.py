@@ -252,8 +252,9 @@ class PaperLSTMPolicy(RNNModel):
         """rsl-rl's ``MLPModel.forward`` with the residual base added to the head's output (rollout ``[B]`` or
         update ``[T, n]``, where the base is unpadded as the LSTM's output is)."""
         out = self.mlp(self.get_latent(obs, masks, hidden_state))
-        base = self.base_action(torch.cat([obs[g] for g in self.obs_groups], dim=-1))
-        if base is not None:
+        if self.residual_start >= 0:       # the base comes from the raw concatenated groups
+            base = self.base_action(torch.cat([obs[g] for g in self.obs_groups], dim=-1))
+            assert base is not None
             out = out + (unpad_trajectories(base, masks) if masks is not None else base)
         if self.distribution is not None:
             if stochastic_output:
